@@ -1,0 +1,126 @@
+"""One builder: a task configuration in, one Drake Diagram of the reaching task out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import Joint, ModelInstanceIndex
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+import sdf
+from diagrams.camera import GreyscaleImage, add_top_down_camera
+from diagrams.config import TaskConfig
+from diagrams.controller import VelocityController
+from diagrams.kinematic_graph import KinematicGraph, read_kinematic_graph
+from diagrams.task import ReachTask
+
+END_EFFECTOR_FRAME = "end_effector"
+TARGET_FRAME = "target"
+
+
+@dataclass(frozen=True)
+class ReachDiagram:
+    """The built diagram and the handles a caller needs to drive it."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    robot: ModelInstanceIndex
+    target: ModelInstanceIndex
+    controlled_joints: tuple[Joint, ...]
+    graph: KinematicGraph
+    velocity_limits: tuple[float, ...]
+
+
+def _load(parser: Parser, name: str) -> ModelInstanceIndex:
+    """Load one SDF model, with errors that name the file."""
+    path: Path = sdf.path(name)
+    try:
+        (instance,) = parser.AddModels(str(path))
+    except (RuntimeError, ValueError) as error:
+        raise ValueError(f"could not load SDF file {path}: {error}") from error
+    return instance
+
+
+def _frame(plant: MultibodyPlant, name: str, instance: ModelInstanceIndex, file: str):
+    if not plant.HasFrameNamed(name, instance):
+        raise ValueError(f"SDF file {sdf.path(file)} has no frame named {name!r}")
+    return plant.GetFrameByName(name, instance)
+
+
+def build_reach_diagram(config: TaskConfig, camera: bool = True) -> ReachDiagram:
+    """Build the reaching task as a Diagram.
+
+    Input port: ``velocity_command`` (rad/s, one per controlled joint). Output ports: ``image``
+    (ImageGrey8U) and ``color_image`` (ImageRgba8U) when ``camera``; ``joint_state``, ``target``,
+    ``end_effector``, ``target_position``, ``distance``, ``reward`` and ``robot_state`` [q; v].
+    Without the camera no renderer is built.
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, config.plant_time_step)
+    parser = Parser(plant)
+    robot = _load(parser, config.robot_sdf)
+    target = _load(parser, config.target_sdf)
+    for name in config.scene_sdfs:
+        _load(parser, name)
+    end_effector = _frame(plant, END_EFFECTOR_FRAME, robot, config.robot_sdf)
+    target_frame = _frame(plant, TARGET_FRAME, target, config.target_sdf)
+    plant.Finalize()
+
+    actuated = [plant.get_joint_actuator(a).joint() for a in plant.GetJointActuatorIndices(robot)]
+    unknown = set(config.held_joints) - {j.name() for j in actuated}
+    if unknown:
+        raise ValueError(f"held joints not actuated in {config.robot_sdf}: {sorted(unknown)}")
+    actuated.sort(key=lambda joint: joint.velocity_start())
+    controlled = [j for j in actuated if j.name() not in config.held_joints]
+    held = [j for j in actuated if j.name() in config.held_joints]
+    if not controlled:
+        raise ValueError(f"SDF file {sdf.path(config.robot_sdf)} has no actuated joints")
+    actuated_names = {j.name() for j in actuated}
+    unactuated = [
+        joint.name()
+        for joint in map(plant.get_joint, plant.GetJointIndices(robot))
+        if joint.num_velocities() > 0 and joint.name() not in actuated_names
+    ]
+    if unactuated:
+        raise ValueError(f"{config.robot_sdf}: joints without actuators: {unactuated}")
+
+    controller = builder.AddNamedSystem(
+        "velocity_controller",
+        VelocityController(plant, robot, controlled, held, config.velocity_gain),
+    )
+    builder.Connect(plant.get_state_output_port(robot), controller.GetInputPort("robot_state"))
+    builder.Connect(controller.GetOutputPort("actuation"), plant.get_actuation_input_port(robot))
+    builder.ExportInput(controller.GetInputPort("velocity_command"), "velocity_command")
+
+    task = builder.AddNamedSystem(
+        "task", ReachTask(config, plant, controlled, end_effector, target_frame)
+    )
+    builder.Connect(plant.get_body_poses_output_port(), task.GetInputPort("body_poses"))
+    builder.Connect(plant.get_state_output_port(robot), task.GetInputPort("robot_state"))
+    for name in ("joint_state", "target", "end_effector", "target_position", "distance", "reward"):
+        builder.ExportOutput(task.GetOutputPort(name), name)
+    builder.ExportOutput(plant.get_state_output_port(robot), "robot_state")
+
+    if camera:
+        sensor = add_top_down_camera(builder, scene_graph, config.camera)
+        grey = builder.AddNamedSystem(
+            "greyscale",
+            GreyscaleImage(config.camera.width_px, config.camera.height_px, config.camera.blur),
+        )
+        builder.Connect(sensor.color_image_output_port(), grey.get_input_port(0))
+        builder.ExportOutput(grey.get_output_port(0), "image")
+        builder.ExportOutput(sensor.color_image_output_port(), "color_image")
+
+    graph = read_kinematic_graph(plant, controlled, end_effector)
+    return ReachDiagram(
+        diagram=builder.Build(),
+        plant=plant,
+        robot=robot,
+        target=target,
+        controlled_joints=tuple(controlled),
+        graph=graph,
+        velocity_limits=tuple(float(v) for v in controller.velocity_limits),
+    )

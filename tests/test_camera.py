@@ -1,0 +1,42 @@
+"""Real rendering: the target appears where the camera's projection puts it."""
+
+import numpy as np
+import pytest
+
+from diagrams.camera import project
+
+
+def _red_centroid(rgb: np.ndarray) -> np.ndarray:
+    r, g, b = (rgb[..., i].astype(int) for i in range(3))
+    mask = (r > 100) & (r > 4 * g) & (r > 4 * b)  # red, not the iiwa's orange
+    assert mask.sum() >= 4, "no target pixels found"
+    rows, cols = np.nonzero(mask)
+    return np.array([cols.mean(), rows.mean()])
+
+
+@pytest.mark.parametrize("env_name", ["planar_env", "iiwa_env"])
+@pytest.mark.parametrize("seed", [3, 11, 29])
+def test_target_appears_at_the_projected_pixel(env_name, seed, request):
+    env = request.getfixturevalue(env_name)
+    _, info = env.reset(seed=seed)
+    target = info["target_position"]
+    top = target + np.array([0.0, 0.0, 0.035 if env_name == "planar_env" else 0.05])  # top face
+    predicted = project(env.config.camera, top) - 0.5  # pixel centres sit at integer + 0.5
+    np.testing.assert_allclose(_red_centroid(env.render()), predicted, atol=1.0)
+
+
+def test_greyscale_image_matches_the_colour_view(planar_env):
+    obs, _ = planar_env.reset(seed=0)
+    rgb = planar_env.render().astype(float)
+    luma = rgb @ np.array([0.299, 0.587, 0.114])
+    assert obs["image"].shape == (1, 100, 100)
+    np.testing.assert_allclose(obs["image"][0], luma, atol=1.5)
+
+
+def test_planar_shades_separate_in_grey(planar_env):
+    """Background, base, links, joints, end effector and target: six distinct grey levels."""
+    obs, _ = planar_env.reset(seed=0)
+    levels, counts = np.unique(obs["image"], return_counts=True)
+    dominant = levels[counts >= 15]
+    assert len(dominant) >= 6
+    assert np.min(np.diff(np.sort(dominant))) >= 10 or len(dominant) > 6
