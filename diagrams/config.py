@@ -92,8 +92,8 @@ _PLANAR_PAPER = TaskConfig(
     # Seen from 10 m, the arm's 3 cm of height shift it by under 0.2 px: nearly orthographic.
     camera=CameraConfig(height=10.0, view_half_width=1.25),
     control_period=0.02,
-    plant_time_step=0.01,
-    velocity_gain=50.0,
+    plant_time_step=0.02,
+    velocity_gain=25.0,
     max_steps=300,
     success_distance=0.2,
     success_bonus=300.0,
@@ -117,8 +117,8 @@ _IIWA_PAPER = TaskConfig(
     # 50 Hz, as in 2D: with the iiwa's velocity limits a reach then takes 50-100 steps, which
     # puts a good policy's return near the paper's -50 to -60.
     control_period=0.02,
-    plant_time_step=0.01,
-    velocity_gain=50.0,
+    plant_time_step=0.02,
+    velocity_gain=25.0,
     max_steps=500,
     success_distance=0.2,
     success_bonus=10.0,
