@@ -1,0 +1,100 @@
+"""Policy and value networks on the input models' features (paper III-C, IV)."""
+
+from __future__ import annotations
+
+import torch as th
+from torch import nn
+
+from models.graph import GCN
+
+HIDDEN = 256
+
+
+def mlp(in_features: int, hidden: int = HIDDEN) -> nn.Sequential:
+    """Two hidden layers with ReLU."""
+    return nn.Sequential(
+        nn.Linear(in_features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
+    )
+
+
+class ActorCritic(nn.Module):
+    """SB3's ``mlp_extractor``: features -> (latent_pi, latent_vf).
+
+    Actor ``"gcn"``: node embeddings [u' || q'_i] through two GCN layers; mean-pooled to 256
+    for a global action head, or all node embeddings (n x 256, flattened) for node-level heads.
+    Actor ``"mlp"``: two layers of 256 on the flat features. Critic: two layers of 256 on the
+    flat features, always.
+    """
+
+    def __init__(
+        self,
+        features_dim: int,
+        global_dim: int,
+        node_dim: int,
+        num_nodes: int,
+        actor: str,
+        a_hat: th.Tensor | None = None,
+        node_actions: bool = False,
+    ) -> None:
+        super().__init__()
+        self.global_dim, self.node_dim, self.num_nodes = global_dim, node_dim, num_nodes
+        self.node_actions = node_actions
+        if actor == "gcn":
+            self.gcn = GCN(global_dim + node_dim, HIDDEN, a_hat)
+            self.actor_mlp = None
+        else:
+            self.gcn = None
+            self.actor_mlp = mlp(features_dim)
+        self.critic = mlp(features_dim)
+        self.latent_dim_pi = HIDDEN * num_nodes if node_actions else HIDDEN
+        self.latent_dim_vf = HIDDEN
+
+    def node_embeddings(self, features: th.Tensor) -> th.Tensor:
+        """(B, n, 256): the GCN's output for the graph of each sample."""
+        batch = features.shape[0]
+        u = features[:, : self.global_dim]
+        q = features[:, self.global_dim :].reshape(batch, self.num_nodes, self.node_dim)
+        nodes = th.cat([u[:, None, :].expand(batch, self.num_nodes, self.global_dim), q], dim=2)
+        return self.gcn(nodes)
+
+    def forward_actor(self, features: th.Tensor) -> th.Tensor:
+        if self.gcn is None:
+            return self.actor_mlp(features)
+        embeddings = self.node_embeddings(features)
+        return embeddings.flatten(1) if self.node_actions else embeddings.mean(dim=1)
+
+    def forward_critic(self, features: th.Tensor) -> th.Tensor:
+        return self.critic(features)
+
+    def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        return self.forward_actor(features), self.forward_critic(features)
+
+
+class SharedNodeHead(nn.Module):
+    """One Linear(256 -> 1) applied to every node's embedding: one action per node."""
+
+    def __init__(self, num_nodes: int, hidden: int = HIDDEN) -> None:
+        super().__init__()
+        self.num_nodes = num_nodes
+        self.linear = nn.Linear(hidden, 1)
+
+    def forward(self, latent: th.Tensor) -> th.Tensor:
+        return self.linear(latent.reshape(latent.shape[0], self.num_nodes, -1)).squeeze(-1)
+
+
+class DedicatedNodeHeads(nn.Module):
+    """A Linear(256 -> 1) of its own for each node, batched as one einsum."""
+
+    def __init__(self, num_nodes: int, hidden: int = HIDDEN) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(th.empty(num_nodes, hidden))
+        self.bias = nn.Parameter(th.zeros(num_nodes))
+        self.reset_parameters(gain=1.0)
+
+    def reset_parameters(self, gain: float) -> None:
+        nn.init.orthogonal_(self.weight, gain=gain)
+        nn.init.zeros_(self.bias)
+
+    def forward(self, latent: th.Tensor) -> th.Tensor:
+        nodes = latent.reshape(latent.shape[0], self.weight.shape[0], -1)
+        return th.einsum("bnh,nh->bn", nodes, self.weight) + self.bias

@@ -1,0 +1,88 @@
+"""The image encoder F_encoder (paper III-C) and its separate supervised training."""
+
+from __future__ import annotations
+
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+
+IMAGE_FEATURES = 128  # m, the image feature vector's size
+
+
+class ImageEncoder(nn.Module):
+    """100x100 grey uint8 image -> 128 image features; a head predicts the normalised target.
+
+    Two conv blocks (5x5, stride 1; 6 then 16 filters; 2x2 max-pool, ReLU), flatten to 7744,
+    FC1 (7744 -> m) + ReLU gives the features. The prediction head FC(m -> 84) + ReLU,
+    FC(84 -> 2) + tanh serves only the encoder's own loss. Pixels are normalised inside:
+    ``(x / 255 - pixel_mean) / pixel_std`` (defaults: the authors' 2D statistics).
+    Max-pooling runs before the ReLU (they commute), on a quarter of the activations.
+    Weights are orthogonal with gain sqrt(2), biases 0.
+    """
+
+    def __init__(
+        self,
+        image_size: int = 100,
+        features: int = IMAGE_FEATURES,
+        pixel_mean: float = 0.885,
+        pixel_std: float = 0.14,
+    ) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(1, 6, kernel_size=5)
+        self.conv2 = nn.Conv2d(6, 16, kernel_size=5)
+        side = ((image_size - 4) // 2 - 4) // 2
+        self.fc1 = nn.Linear(16 * side * side, features)
+        self.head_hidden = nn.Linear(features, 84)
+        self.head_out = nn.Linear(84, 2)
+        self.pixel_mean = pixel_mean
+        self.pixel_std = pixel_std
+        for layer in (self.conv1, self.conv2, self.fc1, self.head_hidden, self.head_out):
+            nn.init.orthogonal_(layer.weight, gain=2**0.5)  # before the channels-last copy
+            nn.init.zeros_(layer.bias)
+        self.to(memory_format=th.channels_last)
+
+    def features(self, images: th.Tensor) -> th.Tensor:
+        """(B, 1, H, W) images with values in [0, 255] -> (B, m) image features."""
+        x = (images.float() / 255.0 - self.pixel_mean) / self.pixel_std
+        x = x.contiguous(memory_format=th.channels_last)
+        x = F.relu(F.max_pool2d(self.conv1(x), 2))
+        x = F.relu(F.max_pool2d(self.conv2(x), 2))
+        return F.relu(self.fc1(x.flatten(1)))
+
+    def predict_target(self, images: th.Tensor) -> th.Tensor:
+        """The normalised target (x, y) in [-1, 1]^2 predicted from the images."""
+        return th.tanh(self.head_out(F.relu(self.head_hidden(self.features(images)))))
+
+    def loss(self, images: th.Tensor, targets: th.Tensor) -> th.Tensor:
+        """Mean squared error of the predicted normalised target."""
+        return F.mse_loss(self.predict_target(images), targets.float())
+
+    forward = features
+
+
+class EncoderTrainer:
+    """The encoder's own optimiser and its epochs over the frames of one rollout (Algorithm 1)."""
+
+    def __init__(
+        self, encoder: ImageEncoder, lr: float = 2.5e-4, epochs: int = 2, batch_size: int = 64
+    ) -> None:
+        self.encoder = encoder
+        self.optimizer = th.optim.Adam(encoder.parameters(), lr=lr)
+        self.epochs = epochs
+        self.batch_size = batch_size
+
+    def fit(self, images: th.Tensor, targets: th.Tensor, generator: th.Generator | None = None):
+        """Train on (images, normalised targets); return the mean loss of the last epoch."""
+        self.encoder.train()
+        n = len(images)
+        for _ in range(self.epochs):
+            order = th.randperm(n, generator=generator)
+            total = 0.0
+            for start in range(0, n, self.batch_size):
+                batch = order[start : start + self.batch_size]
+                loss = self.encoder.loss(images[batch], targets[batch])
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+                total += loss.item() * len(batch)
+        return total / n

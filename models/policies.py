@@ -1,0 +1,201 @@
+"""The CNN-GN policy, its baselines and ablations, as one Stable-Baselines3 policy class.
+
+The encoder is part of the policy (so PPO saves and loads it) but stays outside PPO: its
+features are computed under ``no_grad`` and its parameters are not in PPO's optimizer; the
+training loop fits it separately with ``models.encoder.EncoderTrainer``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+from models.actor_critic import ActorCritic, DedicatedNodeHeads, SharedNodeHead
+from models.encoder import ImageEncoder
+from models.graph import normalized_adjacency
+from models.input_models import InputModels
+
+
+@dataclass(frozen=True)
+class Variant:
+    global_input: str  # "image" (the encoder's features) or "target" (its coordinates)
+    use_joints: bool
+    input_models: bool
+    actor: str  # "gcn" or "mlp"
+
+
+VARIANTS: dict[str, Variant] = {
+    "cnn-gn": Variant("image", True, True, "gcn"),  # the paper's model
+    "cnn-mlp": Variant("image", True, True, "mlp"),
+    "cnn-mlp-img": Variant("image", False, True, "mlp"),
+    "gn": Variant("target", True, True, "gcn"),
+    "mlp": Variant("target", True, False, "mlp"),
+}
+NODE_ACTIONS = ("pooled", "shared", "dedicated")
+
+
+def graph_dict(graph: Any) -> dict:
+    """The kinematic graph as JSON-like data: ``num_nodes``, ``edges``, ``end_effector_node``.
+
+    ``graph`` is a dict with those keys or an object with those attributes (the env's
+    ``KinematicGraph``); edges become lists, as they come back from a saved model.
+    """
+    get = graph.get if isinstance(graph, dict) else lambda key: getattr(graph, key)
+    return {
+        "num_nodes": int(get("num_nodes")),
+        "edges": [[int(parent), int(child)] for parent, child in get("edges")],
+        "end_effector_node": int(get("end_effector_node")),
+    }
+
+
+def policy_kwargs(
+    variant: str, graph: Any, input_models: bool | None = None, node_actions: str = "pooled"
+) -> dict:
+    """PPO ``policy_kwargs`` for a variant by name, with the ablation options."""
+    return {
+        "variant": variant,
+        "graph": graph_dict(graph),
+        "input_models": input_models,
+        "node_actions": node_actions,
+    }
+
+
+class ReachPolicy(ActorCriticPolicy):
+    """Actor-critic for the reaching task; ``variant`` picks the model (see ``VARIANTS``).
+
+    ``input_models=False`` feeds raw node features to the GCN and the raw flat vector to the
+    value net; ``node_actions`` ``"shared"`` or ``"dedicated"`` replaces the mean-pooled global
+    action head by per-node heads (graph models only). Log std is learned and state-independent
+    (initial 0); weights are orthogonal with gain sqrt(2), 0.01 for the action layer and 1 for
+    the value layer, biases 0.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule,
+        variant: str = "cnn-gn",
+        graph: dict | None = None,
+        input_models: bool | None = None,
+        node_actions: str = "pooled",
+        pixel_mean: float = 0.885,
+        pixel_std: float = 0.14,
+        **kwargs,
+    ) -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown model {variant!r}; valid models: {', '.join(VARIANTS)}")
+        if node_actions not in NODE_ACTIONS:
+            raise ValueError(f"unknown node_actions {node_actions!r}; valid: {NODE_ACTIONS}")
+        spec = VARIANTS[variant]
+        if spec.actor != "gcn" and (input_models is False or node_actions != "pooled"):
+            raise ValueError(f"the ablations apply to the graph models only, not to {variant!r}")
+        if spec.global_input == "image" and "image" not in observation_space.spaces:
+            raise ValueError(f"model {variant!r} needs image observations (an env with camera)")
+        if graph is None:
+            raise ValueError("ReachPolicy needs the env's kinematic graph (graph=...)")
+        self.variant = variant
+        self.graph = graph_dict(graph)
+        self.input_models = spec.input_models if input_models is None else input_models
+        self.node_actions = node_actions
+        self.pixel_mean, self.pixel_std = pixel_mean, pixel_std
+        self._spec = spec
+        if self.graph["num_nodes"] != action_space.shape[0]:
+            raise ValueError(
+                f"graph has {self.graph['num_nodes']} nodes, the action space "
+                f"{action_space.shape[0]} joints"
+            )
+        kwargs.update(
+            features_extractor_class=InputModels,
+            features_extractor_kwargs={
+                "global_input": spec.global_input,
+                "use_joints": spec.use_joints,
+                "input_models": self.input_models,
+            },
+            share_features_extractor=True,
+            normalize_images=False,  # ImageEncoder normalises its own input
+        )
+        kwargs.setdefault("ortho_init", True)
+        kwargs.setdefault("log_std_init", 0.0)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+    @property
+    def uses_images(self) -> bool:
+        return self._spec.global_input == "image"
+
+    def _build_mlp_extractor(self) -> None:
+        extractor = self.features_extractor
+        a_hat = None
+        if self._spec.actor == "gcn":
+            a_hat = normalized_adjacency(**self.graph)
+        self.mlp_extractor = ActorCritic(
+            features_dim=self.features_dim,
+            global_dim=extractor.global_dim,
+            node_dim=extractor.node_dim,
+            num_nodes=extractor.num_nodes,
+            actor=self._spec.actor,
+            a_hat=a_hat,
+            node_actions=self.node_actions != "pooled",
+        )
+
+    def _build(self, lr_schedule) -> None:
+        self.encoder = (
+            ImageEncoder(pixel_mean=self.pixel_mean, pixel_std=self.pixel_std)
+            if self.uses_images
+            else None
+        )
+        super()._build(lr_schedule)
+        n = self.action_space.shape[0]
+        if self.node_actions == "shared":
+            self.action_net = SharedNodeHead(n)
+            self.action_net.apply(partial(self.init_weights, gain=0.01))
+        elif self.node_actions == "dedicated":
+            self.action_net = DedicatedNodeHeads(n)
+            self.action_net.reset_parameters(gain=0.01)
+        # PPO's optimiser, without the encoder's parameters.
+        self.optimizer = self.optimizer_class(
+            self.ppo_parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def ppo_parameters(self) -> list[th.nn.Parameter]:
+        """Every parameter PPO trains: all but the encoder's."""
+        return [p for name, p in self.named_parameters() if not name.startswith("encoder.")]
+
+    def image_features(self, images: th.Tensor) -> th.Tensor:
+        """The encoder's features of a batch of frames, outside autograd."""
+        with th.no_grad():
+            return self.encoder.features(images)
+
+    def extract_features(self, obs, features_extractor=None) -> th.Tensor:
+        obs = dict(obs)
+        images = obs.pop("image", None)
+        if self.uses_images and "image_features" not in obs:
+            obs["image_features"] = self.image_features(images)
+        return (features_extractor or self.features_extractor)(obs)
+
+    # ActorCriticPolicy's get_distribution and predict_values call BaseModel.extract_features
+    # directly, past the override above; these two route them through it.
+    def get_distribution(self, obs) -> Distribution:
+        latent_pi = self.mlp_extractor.forward_actor(self.extract_features(obs))
+        return self._get_action_dist_from_latent(latent_pi)
+
+    def predict_values(self, obs) -> th.Tensor:
+        return self.value_net(self.mlp_extractor.forward_critic(self.extract_features(obs)))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            variant=self.variant,
+            graph=self.graph,
+            input_models=self.input_models,
+            node_actions=self.node_actions,
+            pixel_mean=self.pixel_mean,
+            pixel_std=self.pixel_std,
+        )
+        return data
