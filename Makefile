@@ -26,8 +26,15 @@ lint: $(STAMP)
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
+RUN := runs/planar-cnn-gn-seed0
+
 train: $(STAMP)
-	@echo "training is not built yet (see the open training issue)"
+	@if [ -f $(RUN)/config.json ]; then \
+		$(BIN)/python -m training.train --resume $(RUN); \
+	else \
+		$(BIN)/python -m training.train --env planar --model cnn-gn --steps 1000000 --seed 0 --out runs; \
+	fi
+	@echo "results in $(RUN): eval.csv, tb/ (tensorboard --logdir $(RUN)/tb), best_model.zip"
 
 benchmark: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python benchmarks/env_throughput.py

@@ -73,7 +73,6 @@ class EncoderTrainer:
 
     def fit(self, images: th.Tensor, targets: th.Tensor, generator: th.Generator | None = None):
         """Train on (images, normalised targets); return the mean loss of the last epoch."""
-        self.encoder.train()
         n = len(images)
         for _ in range(self.epochs):
             order = th.randperm(n, generator=generator)

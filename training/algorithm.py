@@ -1,0 +1,95 @@
+"""Algorithm 1: PPO's epochs on each rollout, then the encoder's supervised epochs on its frames."""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+from stable_baselines3 import PPO
+
+from models import EncoderTrainer, ImageFeatureRolloutBuffer
+
+
+@dataclass(frozen=True)
+class DecayingLearningRate:
+    """alpha_0 min(1, offset + progress_remaining): flat, then linear down to offset alpha_0.
+
+    With offset 0.25 this is the paper's alpha_0 min(1, 5/4 - t/T).
+    """
+
+    initial: float
+    offset: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * min(1.0, self.offset + progress_remaining)
+
+
+class EncoderPPO(PPO):
+    """PPO whose policy's image encoder is trained apart, after each update, on the rollout.
+
+    The rollout buffer hands PPO the encoder's features of its frames, computed once per
+    rollout; then ``encoder_epochs`` of Adam on MSE(predicted, true normalised target) over the
+    same frames. Without images (the full-state models) this is plain PPO.
+    """
+
+    def __init__(
+        self,
+        *args,
+        encoder_lr: float = 2.5e-4,
+        encoder_epochs: int = 2,
+        encoder_batch_size: int = 64,
+        encoder_warn_steps: int = 50_000,
+        encoder_warn_loss: float = 0.5,
+        **kwargs,
+    ) -> None:
+        self.encoder_lr = encoder_lr
+        self.encoder_epochs = encoder_epochs
+        self.encoder_batch_size = encoder_batch_size
+        self.encoder_warn_steps = encoder_warn_steps
+        self.encoder_warn_loss = encoder_warn_loss
+        self.encoder_loss: float | None = None
+        self._warned = False
+        kwargs.setdefault("rollout_buffer_class", ImageFeatureRolloutBuffer)
+        super().__init__(*args, **kwargs)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self.encoder_trainer = None
+        if self.policy.encoder is not None:
+            self.rollout_buffer.feature_fn = self.policy.image_features
+            self.encoder_trainer = EncoderTrainer(
+                self.policy.encoder,
+                lr=self.encoder_lr,
+                epochs=self.encoder_epochs,
+                batch_size=self.encoder_batch_size,
+            )
+
+    def train(self) -> None:
+        super().train()
+        if self.encoder_trainer is None:
+            return
+        frames, targets = self.rollout_buffer.frames_and_targets()
+        self.encoder_loss = self.encoder_trainer.fit(frames, targets)
+        self.logger.record("encoder/loss", self.encoder_loss)
+        if (
+            not self._warned
+            and self.num_timesteps >= self.encoder_warn_steps
+            and self.encoder_loss >= self.encoder_warn_loss
+        ):
+            self._warned = True
+            warnings.warn(
+                f"the encoder's loss is still {self.encoder_loss:.3f} (>= "
+                f"{self.encoder_warn_loss}) after {self.num_timesteps} steps: the authors "
+                "restarted such runs with a new seed",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "encoder_trainer"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        if self.encoder_trainer is not None:
+            state_dicts.append("encoder_trainer.optimizer")
+        return state_dicts, variables
