@@ -45,8 +45,9 @@ class ImageEncoder(nn.Module):
         """(B, 1, H, W) images with values in [0, 255] -> (B, m) image features."""
         x = (images.float() / 255.0 - self.pixel_mean) / self.pixel_std
         x = x.contiguous(memory_format=th.channels_last)
-        x = F.relu(F.max_pool2d(self.conv1(x), 2))
-        x = F.relu(F.max_pool2d(self.conv2(x), 2))
+        pool = F.max_pool2d if th.is_grad_enabled() else _max_pool_2x2
+        x = F.relu(pool(self.conv1(x), 2))
+        x = F.relu(pool(self.conv2(x), 2))
         return F.relu(self.fc1(x.flatten(1)))
 
     def predict_target(self, images: th.Tensor) -> th.Tensor:
@@ -58,6 +59,17 @@ class ImageEncoder(nn.Module):
         return F.mse_loss(self.predict_target(images), targets.float())
 
     forward = features
+
+
+def _max_pool_2x2(x: th.Tensor, kernel_size: int = 2) -> th.Tensor:
+    """2x2 max-pooling, stride 2, as the maximum of four strided views (even sizes only).
+
+    On the CPU this is 3x faster than F.max_pool2d's forward on channels-last tensors; its
+    autograd backward is slower, so training keeps F.max_pool2d.
+    """
+    assert kernel_size == 2 and x.shape[-1] % 2 == 0 and x.shape[-2] % 2 == 0
+    top = th.maximum(x[..., 0::2, 0::2], x[..., 0::2, 1::2])
+    return th.maximum(top, th.maximum(x[..., 1::2, 0::2], x[..., 1::2, 1::2]))
 
 
 class EncoderTrainer:

@@ -199,3 +199,15 @@ def test_unknown_names_and_bad_combinations_raise():
     obs_space, act_space = _spaces(2, camera=False)
     with pytest.raises(ValueError, match="needs image observations"):
         ReachPolicy(obs_space, act_space, lambda _: 1e-4, **policy_kwargs("cnn-gn", _graph(2)))
+
+
+def test_fast_inference_pooling_equals_max_pool2d():
+    from models.encoder import _max_pool_2x2
+
+    x = th.relu(th.randn(4, 6, 96, 96)).contiguous(memory_format=th.channels_last)  # with ties
+    np.testing.assert_array_equal(_max_pool_2x2(x), th.nn.functional.max_pool2d(x, 2))
+    encoder = ImageEncoder()
+    images = th.randint(0, 256, (5, 1, 100, 100), dtype=th.uint8)
+    with th.no_grad():
+        inference = encoder.features(images)
+    np.testing.assert_allclose(inference, encoder.features(images).detach(), atol=1e-6)

@@ -1,0 +1,107 @@
+"""End-to-end training throughput with its breakdown, and the peak memory of the processes.
+
+    python benchmarks/train_throughput.py [--model cnn-gn] [--env planar] [--rollouts 4]
+
+Paper preset (20 envs x 256 steps per rollout, 32 minibatches of 160, 4 epochs; the encoder's
+2 epochs of minibatch 64 on the rollout's frames). Evaluation is left out; its cost is reported
+apart. The first rollout is a warm-up and is not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import torch._dynamo  # noqa: F401  (before any rendering; see training/train.py)
+from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from training.algorithm import EncoderPPO
+from training.config import train_config
+from training.envs import make_vec_env
+from training.train import new_model
+
+
+class TimedEnv(VecEnvWrapper):
+    """Accumulates the wall time spent stepping the envs."""
+
+    def __init__(self, venv) -> None:
+        super().__init__(venv)
+        self.seconds = 0.0
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        start = time.perf_counter()
+        result = self.venv.step_wait()
+        self.seconds += time.perf_counter() - start
+        return result
+
+
+def _peak_rss_mb(pids: list[int]) -> float:
+    """Sum of the processes' peak resident set sizes (VmHWM), MiB."""
+    total = 0
+    for pid in pids:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                total += int(line.split()[1])
+    return total / 1024
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="planar")
+    parser.add_argument("--model", default="cnn-gn")
+    parser.add_argument("--rollouts", type=int, default=4)
+    parser.add_argument("--workers", type=int, default=None)
+    args = parser.parse_args()
+    config = train_config(env=args.env, model=args.model, workers=args.workers)
+    vec = make_vec_env(config, config.n_envs)
+    env = TimedEnv(vec)
+    model: EncoderPPO = new_model(config, env)
+    times = {"collect": 0.0, "ppo": 0.0, "encoder": 0.0}
+    collect, train = model.collect_rollouts, model.train
+    fit = model.encoder_trainer.fit if model.encoder_trainer else None
+
+    def timed(name, fn):
+        def wrapper(*a, **k):
+            start = time.perf_counter()
+            result = fn(*a, **k)
+            times[name] += time.perf_counter() - start
+            return result
+
+        return wrapper
+
+    model.collect_rollouts = timed("collect", collect)
+    model.train = timed("ppo", train)  # includes the encoder's epochs; subtracted below
+    if fit is not None:
+        model.encoder_trainer.fit = timed("encoder", fit)
+    rollout = config.n_envs * config.n_steps
+    model.learn(total_timesteps=rollout)  # warm-up
+    times.update(collect=0.0, ppo=0.0, encoder=0.0)
+    env.seconds = 0.0
+    start = time.perf_counter()
+    model.learn(total_timesteps=rollout * args.rollouts, reset_num_timesteps=False)
+    total = time.perf_counter() - start
+    steps = rollout * args.rollouts
+    pids = [os.getpid(), *(p.pid for p in getattr(vec, "_processes", []))]
+    peak = _peak_rss_mb(pids)
+    env.close()
+    breakdown = {
+        "env stepping": env.seconds,
+        "policy inference (rollouts)": times["collect"] - env.seconds,
+        "PPO update (features once + epochs)": times["ppo"] - times["encoder"],
+        "encoder update": times["encoder"],
+    }
+    print(f"# {platform.machine()}, {os.cpu_count()} cores; {args.env} {args.model}, paper preset")
+    print(f"{steps} steps in {total:.1f} s: {steps / total:.0f} steps/s end to end (no eval)")
+    for name, seconds in breakdown.items():
+        print(f"  {name:38s} {seconds / args.rollouts:6.2f} s/rollout ({seconds / total:4.0%})")
+    print(f"peak memory, main + {len(pids) - 1} workers: {peak:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
