@@ -55,7 +55,8 @@ def build_reach_diagram(config: TaskConfig, camera: bool = True) -> ReachDiagram
 
     Input port: ``velocity_command`` (rad/s, one per controlled joint). Output ports: ``image``
     (ImageGrey8U) and ``color_image`` (ImageRgba8U) when ``camera``; ``joint_state``, ``target``,
-    ``end_effector``, ``target_position``, ``distance``, ``reward`` and ``robot_state`` [q; v].
+    ``end_effector``, ``target_position``, ``distance``, ``reward``, ``robot_state`` [q; v] and
+    ``query_object`` (for visualisers).
     Without the camera no renderer is built.
     """
     builder = DiagramBuilder()
@@ -103,6 +104,7 @@ def build_reach_diagram(config: TaskConfig, camera: bool = True) -> ReachDiagram
     for name in ("joint_state", "target", "end_effector", "target_position", "distance", "reward"):
         builder.ExportOutput(task.GetOutputPort(name), name)
     builder.ExportOutput(plant.get_state_output_port(robot), "robot_state")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
     if camera:
         sensor = add_top_down_camera(builder, scene_graph, config.camera)

@@ -1,0 +1,173 @@
+"""Closed-loop episodes in one Drake diagram: reaching task + PolicySystem, without Gymnasium."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat, MeshcatVisualizer
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Context, DiagramBuilder, EventStatus, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.sensors import ImageRgba8U
+
+from diagrams.builder import build_reach_diagram
+from diagrams.config import TaskConfig
+from diagrams.policy_system import Policy, PolicySystem
+
+LOGGED = ("robot_state", "end_effector", "target_position", "reward", "distance")
+
+
+@dataclass
+class Episode:
+    """One episode, one row per step k: the state at t_k, the action chosen there, and the
+    reward and distance after the step (at t_k+1)."""
+
+    time: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    end_effector: np.ndarray
+    target: np.ndarray  # world position of the target point
+    action: np.ndarray
+    reward: np.ndarray
+    distance: np.ndarray
+    predicted_target: np.ndarray | None  # the policy's estimate of the normalised target
+    success: bool
+    frames: list[np.ndarray] | None = None  # colour camera views at t_0 .. t_K
+
+    @property
+    def episode_return(self) -> float:
+        return float(self.reward.sum())
+
+    @property
+    def length(self) -> int:
+        return len(self.reward)
+
+
+class FrameRecorder(LeafSystem):
+    """Keeps a copy of the colour image at every control step."""
+
+    def __init__(self, period: float, width: int, height: int) -> None:
+        super().__init__()
+        self.frames: list[np.ndarray] = []
+        self._image = self.DeclareAbstractInputPort(
+            "color_image", AbstractValue.Make(ImageRgba8U(width, height))
+        )
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._record)
+
+    def _record(self, context: Context) -> None:
+        self.frames.append(self._image.Eval(context).data[..., :3].copy())
+
+
+class ClosedLoop:
+    """The reaching Diagram with ``policy`` closing the loop; one Simulator for all episodes.
+
+    Signals are logged with VectorLogSinks at the control period; an episode ends on success
+    (distance under the threshold after a step) or at the time limit.
+    """
+
+    def __init__(
+        self,
+        config: TaskConfig,
+        policy: Policy,
+        camera: bool,
+        predict_target: Policy | None = None,
+        record_frames: bool = False,
+        meshcat: Meshcat | None = None,
+    ) -> None:
+        self.config = config
+        reach = build_reach_diagram(config, camera=camera or record_frames)
+        self._reach = reach
+        builder = DiagramBuilder()
+        task = builder.AddNamedSystem("reach", reach.diagram)
+        n = len(reach.controlled_joints)
+        camera_shape = (config.camera.height_px, config.camera.width_px)
+        controller = builder.AddNamedSystem(
+            "policy",
+            PolicySystem(
+                policy,
+                (n, config.joint_features),
+                np.array(reach.velocity_limits),
+                image_shape=camera_shape if camera else None,
+                predict_target=predict_target,
+            ),
+        )
+        for name in ("joint_state", "target", *(("image",) if camera else ())):
+            builder.Connect(task.GetOutputPort(name), controller.GetInputPort(name))
+        builder.Connect(
+            controller.GetOutputPort("velocity_command"), task.GetInputPort("velocity_command")
+        )
+        dt = config.control_period
+        self._logs = {
+            name: LogVectorOutput(task.GetOutputPort(name), builder, dt) for name in LOGGED
+        }
+        self._logs["action"] = LogVectorOutput(controller.GetOutputPort("action"), builder, dt)
+        if predict_target is not None:
+            port = controller.GetOutputPort("predicted_target")
+            self._logs["predicted_target"] = LogVectorOutput(port, builder, dt)
+        self._recorder = None
+        if record_frames:
+            self._recorder = builder.AddNamedSystem(
+                "frames", FrameRecorder(dt, *camera_shape[::-1])
+            )
+            builder.Connect(task.GetOutputPort("color_image"), self._recorder.get_input_port())
+        self._meshcat = meshcat
+        if meshcat is not None:
+            MeshcatVisualizer.AddToBuilder(builder, task.GetOutputPort("query_object"), meshcat)
+        self.diagram = builder.Build()
+        self._simulator = Simulator(self.diagram)
+        self._context = self._simulator.get_mutable_context()
+        self._initial = self._context.Clone()
+        self._distance = task.GetOutputPort("distance")
+        self._task = task
+        self._simulator.set_monitor(self._stop_on_success)
+        plant, robot = reach.plant, reach.robot
+        local_q = plant.GetPositionsFromArray(robot, np.arange(plant.num_positions()))
+        local_v = plant.GetVelocitiesFromArray(robot, np.arange(plant.num_velocities()))
+        q_of = {int(v): i for i, v in enumerate(local_q)}
+        v_of = {int(v): i for i, v in enumerate(local_v)}
+        self._q_index = [q_of[j.position_start()] for j in reach.controlled_joints]
+        self._v_index = [len(local_q) + v_of[j.velocity_start()] for j in reach.controlled_joints]
+
+    def _stop_on_success(self, context: Context) -> EventStatus:
+        distance = self._distance.Eval(self._task.GetMyContextFromRoot(context))[0]
+        if context.get_time() > 0 and distance < self.config.success_distance:
+            return EventStatus.ReachedTermination(self.diagram, "reached the target")
+        return EventStatus.DidNothing()
+
+    def run(self, target_xy: np.ndarray) -> Episode:
+        """One episode from the initial state with the target at ``target_xy``."""
+        context = self._context
+        context.SetTimeStateAndParametersFrom(self._initial)
+        plant_context = self._reach.plant.GetMyMutableContextFromRoot(context)
+        self._reach.plant.SetPositions(plant_context, self._reach.target, target_xy)
+        for logger in self._logs.values():
+            logger.FindMutableLog(context).Clear()
+        if self._recorder is not None:
+            self._recorder.frames = []
+        if self._meshcat is not None:
+            self._meshcat.Delete()
+        self._simulator.Initialize()
+        dt = self.config.control_period
+        self._simulator.AdvanceTo(self.config.max_steps * dt + 0.5 * dt)
+        data = {name: logger.FindLog(context).data().T for name, logger in self._logs.items()}
+        steps = min(int(np.floor(context.get_time() / dt + 1e-6)), self.config.max_steps)
+        state = data["robot_state"]
+        reward = data["reward"][1 : steps + 1, 0]
+        distance = data["distance"][1 : steps + 1, 0]
+        return Episode(
+            time=np.arange(steps) * dt,
+            q=state[:steps, self._q_index],
+            qdot=state[:steps, self._v_index],
+            end_effector=data["end_effector"][:steps],
+            target=data["target_position"][:steps],
+            action=data["action"][:steps],
+            reward=reward,
+            distance=distance,
+            predicted_target=data["predicted_target"][:steps]
+            if "predicted_target" in data
+            else None,
+            success=bool(len(distance) and distance[-1] < self.config.success_distance),
+            frames=self._recorder.frames[: steps + 1] if self._recorder is not None else None,
+        )

@@ -1,0 +1,90 @@
+"""Closed-loop evaluation in Drake: the PolicySystem diagram, trajectory export, bad input."""
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+import diagrams
+from diagrams.closed_loop import ClosedLoop
+from training.config import train_config
+from training.evaluate import evaluate, main
+from training.train import prepare_run, train
+
+GAINS = np.array([[1.5, 0.0, -0.8, 0.3, 2.0, -1.0], [0.0, 1.5, 0.5, -0.6, 1.0, 2.0]])
+
+
+def linear_policy(observation):
+    """A fixed policy of the planar observation (joint state and target)."""
+    x = np.concatenate([observation["joint_state"].ravel(), observation["target"]])
+    return np.tanh(GAINS @ x)
+
+
+@pytest.mark.parametrize("seed", [4, 9])
+def test_closed_loop_in_drake_reproduces_the_gym_env(seed):
+    env = diagrams.ReachEnv("planar", camera=True)
+    observation, _ = env.reset(seed=seed)
+    rewards, actions, positions = [], [], []
+    plant, robot = env.reach_diagram.plant, env.reach_diagram.robot
+    while True:
+        action = linear_policy(observation)
+        actions.append(np.clip(action, -1, 1))
+        positions.append(plant.GetPositions(env.plant_context, robot).copy())
+        observation, reward, terminated, truncated, _ = env.step(action)
+        rewards.append(reward)
+        if terminated or truncated:
+            break
+    episode = ClosedLoop(env.config, linear_policy, camera=True).run(env.target)
+    np.testing.assert_allclose(episode.reward, rewards, atol=1e-9)
+    np.testing.assert_allclose(episode.action, actions, atol=1e-9)
+    np.testing.assert_allclose(episode.q, positions, atol=1e-9)
+    assert episode.success == terminated
+
+
+def test_non_finite_policy_output_is_an_error():
+    config = diagrams.task_config("planar")
+    loop = ClosedLoop(config, lambda _: np.array([np.nan, 0.0]), camera=False)
+    with pytest.raises(RuntimeError, match="non-finite action"):
+        loop.run(np.array([0.5, 0.5]))
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    config = train_config(
+        env="planar", model="cnn-gn", steps=256, n_envs=4, n_steps=64, batch_size=64,
+        eval_every=256, eval_episodes=2, workers=0,
+    )  # fmt: skip
+    run_dir = prepare_run(config, tmp_path_factory.mktemp("runs"), None)
+    train(config, run_dir)
+    return run_dir
+
+
+def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
+    export, video = tmp_path / "traj.parquet", tmp_path / "view.mp4"
+    summary = evaluate(trained_run, episodes=2, export=export, video=video, video_episodes=1)
+    table = pq.read_table(export)
+    assert table.column_names == [
+        "episode", "step", "time", "q", "qdot", "end_effector", "target", "action",
+        "reward", "distance", "predicted_target",
+    ]  # fmt: skip
+    rows = table.to_pydict()
+    assert set(rows["episode"]) == {0, 1}
+    assert len(rows["q"][0]) == 2 and len(rows["end_effector"][0]) == 3
+    assert len(rows["predicted_target"][0]) == 2
+    reward, episode = np.array(rows["reward"]), np.array(rows["episode"])
+    returns = [reward[episode == i].sum() for i in (0, 1)]
+    assert np.mean(returns) == pytest.approx(summary["mean_return"])
+    assert rows["step"][:3] == [0, 1, 2] and rows["time"][1] == pytest.approx(0.02)
+    distance = np.linalg.norm(
+        np.array(rows["end_effector"][1]) - np.array(rows["target"][1])
+    )  # the distance after step 0 is the one at the start of step 1
+    assert rows["distance"][0] == pytest.approx(distance)
+    assert video.stat().st_size > 1000
+
+
+def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
+    assert main([str(tmp_path / "missing")]) == 2
+    assert "is not a run folder" in capsys.readouterr().err
+    assert main([str(trained_run), "--model", "final", "--episodes", "1"]) == 0
+    (trained_run / "final_model.zip").unlink()
+    assert main([str(trained_run), "--model", "final"]) == 2
+    assert "has no final model" in capsys.readouterr().err
