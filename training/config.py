@@ -100,6 +100,29 @@ def _check(what: str, value: str, valid: tuple[str, ...]) -> None:
         raise ValueError(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
 
 
+def parse_settings(items: list[str]) -> dict:
+    """``["batch_size=64", ...]`` -> ``{"batch_size": 64, ...}``, typed by TrainConfig's fields."""
+    defaults = TrainConfig()
+    settings = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if not hasattr(defaults, key):
+            valid = ", ".join(f.name for f in dataclasses.fields(TrainConfig))
+            raise ValueError(f"unknown setting {key!r} in --set; valid: {valid}")
+        default = getattr(defaults, key)
+        settings[key] = _literal(value) if default is None else type(default)(value)
+    return settings
+
+
+def _literal(value: str):
+    for cast in (int, float):
+        try:
+            return cast(value)
+        except ValueError:
+            pass
+    return {"true": True, "false": False, "none": None}.get(value.lower(), value)
+
+
 def train_config(preset: str = "paper", **overrides) -> TrainConfig:
     """The preset's configuration with any field overridden.
 

@@ -10,7 +10,6 @@ The run folder holds config.json, TensorBoard logs (tb/), the per-episode monito
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import signal
 import sys
 import time
@@ -34,7 +33,7 @@ from training.checkpoints import (
     save_model,
     write_text_atomic,
 )
-from training.config import TrainConfig, train_config
+from training.config import TrainConfig, parse_settings, train_config
 from training.envs import make_vec_env
 
 
@@ -201,23 +200,8 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     }
     if args.no_input_models:
         overrides["input_models"] = False
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if key not in fields:
-            raise ValueError(f"unknown setting {key!r} in --set; valid: {', '.join(fields)}")
-        default = getattr(TrainConfig(), key)
-        overrides[key] = type(default)(value) if default is not None else _literal(value)
+    overrides.update(parse_settings(args.set))
     return train_config(args.preset or "paper", **overrides)
-
-
-def _literal(value: str):
-    for cast in (int, float):
-        try:
-            return cast(value)
-        except ValueError:
-            pass
-    return {"true": True, "false": False, "none": None}.get(value.lower(), value)
 
 
 def main(argv: list[str] | None = None) -> int:

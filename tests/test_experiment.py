@@ -1,0 +1,56 @@
+"""The experiment grid on a local Ray: a tiny grid runs, reports, skips and resumes."""
+
+import pytest
+
+from training.experiment import GRIDS, main, trial_state, trials
+from training.report import main as report_main
+
+TINY = [
+    "--steps", "256", "--cpus-per-trial", "1",
+    "--set", "n_envs=2", "--set", "n_steps=64", "--set", "batch_size=64",
+    "--set", "eval_every=128", "--set", "eval_episodes=2", "--set", "checkpoint_every=128",
+]  # fmt: skip
+
+
+def test_named_grids_expand_to_their_trials():
+    env, variants = GRIDS["ablation-node-actions"]
+    configs = trials(env, variants, seeds=2, steps=1000, workers=1)
+    assert [(c.env, c.model, c.node_actions, c.seed) for c in configs] == [
+        ("iiwa", "gn", mode, seed) for mode in ("pooled", "shared", "dedicated") for seed in (0, 1)
+    ]
+    assert len(trials(*GRIDS["table1-planar"], seeds=5, steps=1, workers=1)) == 25
+
+
+def test_tiny_grid_on_local_ray_produces_table_and_figures(tmp_path, capsys):
+    out = tmp_path / "grid"
+    args = ["--env", "planar", "--models", "gn,mlp", "--seeds", "2", "--out", str(out), *TINY]
+    assert main(args) == 0
+    names = ["planar-gn-seed0", "planar-gn-seed1", "planar-mlp-seed0", "planar-mlp-seed1"]
+    assert all(trial_state(out / name) == "finished" for name in names)
+    assert report_main([str(out), "--out", str(tmp_path / "results")]) == 0
+    table = (tmp_path / "results" / "table1.md").read_text()
+    assert "| planar | gn | 2 |" in table and "| planar | mlp | 2 |" in table
+    assert (tmp_path / "results" / "curves_planar.png").exists()
+    # Rerunning skips the finished trials.
+    capsys.readouterr()
+    assert main(args) == 0
+    assert capsys.readouterr().out.count("skipped (finished)") == 4
+
+
+def test_failed_trial_is_reported_and_the_others_go_on(tmp_path, capsys):
+    out = tmp_path / "grid"
+    broken = out / "planar-mlp-seed0"
+    broken.mkdir(parents=True)
+    (broken / "config.json").write_text("{broken")  # looks interrupted, cannot be resumed
+    args = ["--env", "planar", "--models", "mlp", "--seeds", "2", "--out", str(out), *TINY]
+    assert main(args) == 1
+    captured = capsys.readouterr()
+    assert "planar-mlp-seed0: FAILED" in captured.out
+    assert trial_state(out / "planar-mlp-seed1") == "finished"
+
+
+def test_bad_grid_arguments(capsys):
+    assert main(["--out", "x"]) == 2
+    assert "give --grid, or --env and --models" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--grid", "table2", "--out", "x"])

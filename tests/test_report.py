@@ -1,0 +1,86 @@
+"""The report's aggregation, against numbers worked out by hand from small fixture CSVs."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from training.config import train_config
+from training.report import final_performance, main, mean_curve, steps_to_threshold, table
+
+# Two seeds of one model, evaluated every 50k steps up to 300k.
+SEED0 = [(0, -350, 0.0), (50_000, -100, 0.2), (100_000, 150, 0.5), (150_000, 210, 0.7),
+         (200_000, 240, 0.8), (250_000, 250, 0.9), (300_000, 260, 1.0)]  # fmt: skip
+SEED1 = [(0, -340, 0.0), (50_000, -200, 0.1), (100_000, 50, 0.3), (150_000, 190, 0.6),
+         (200_000, 230, 0.8), (250_000, 220, 0.8), (300_000, 240, 0.9)]  # fmt: skip
+
+
+def _curve(rows):
+    return pd.DataFrame(rows, columns=["step", "mean_return", "success_rate"])
+
+
+def _write_run(root, model, seed, rows):
+    folder = root / f"{model}-{seed}"
+    folder.mkdir(parents=True)
+    (folder / "config.json").write_text(
+        train_config(env="planar", model=model, seed=seed).to_json()
+    )
+    frame = _curve(rows)
+    frame["std_return"] = 0.0
+    frame["mean_length"] = 100.0
+    frame.to_csv(folder / "eval.csv", index=False)
+
+
+def test_last_window_mean_by_hand():
+    # The last 100k steps of a 300k run: the evaluations at 200k, 250k and 300k.
+    assert final_performance(_curve(SEED0), 100_000) == pytest.approx(
+        ((240 + 250 + 260) / 3, (0.8 + 0.9 + 1.0) / 3)
+    )
+    assert final_performance(_curve(SEED1), 100_000)[0] == pytest.approx((230 + 220 + 240) / 3)
+
+
+def test_steps_to_threshold_by_hand():
+    assert steps_to_threshold(_curve(SEED0), 200) == 150_000
+    assert steps_to_threshold(_curve(SEED1), 200) == 200_000
+    assert np.isnan(steps_to_threshold(_curve(SEED1), 300))
+
+
+def test_table_mean_and_std_over_seeds_by_hand(tmp_path):
+    _write_run(tmp_path, "cnn-gn", 0, SEED0)
+    _write_run(tmp_path, "cnn-gn", 1, SEED1)
+    _write_run(tmp_path, "mlp", 0, SEED0)
+    from training.report import find_runs
+
+    summary = table(find_runs(tmp_path), window=100_000, threshold=200)
+    row = summary[summary.model == "cnn-gn"].iloc[0]
+    finals = np.array([250.0, 230.0])  # 750 / 3 and 690 / 3
+    assert row.return_mean == pytest.approx(finals.mean())  # 240
+    assert row.return_std == pytest.approx(10.0)  # population std over seeds
+    assert row.steps_to_threshold_mean == pytest.approx(175_000)
+    assert row.steps_to_threshold_std == pytest.approx(25_000)
+    assert row.seeds == 2 and row.steps == 300_000
+    assert list(summary.model) == ["cnn-gn", "mlp"]  # the paper's column order
+
+
+def test_mean_curve_by_hand(tmp_path):
+    _write_run(tmp_path, "cnn-gn", 0, SEED0)
+    _write_run(tmp_path, "cnn-gn", 1, SEED1[:-1])  # one evaluation short: shared steps only
+    from training.report import find_runs
+
+    curve = mean_curve(find_runs(tmp_path))
+    assert list(curve.step) == [0, 50_000, 100_000, 150_000, 200_000, 250_000]
+    assert curve["mean"].iloc[2] == pytest.approx(100.0) and curve["std"].iloc[2] == 50.0
+
+
+def test_report_writes_table_and_figures(tmp_path):
+    _write_run(tmp_path / "runs", "cnn-gn", 0, SEED0)
+    _write_run(tmp_path / "runs", "gn", 0, SEED1)
+    out = tmp_path / "results"
+    assert main([str(tmp_path / "runs"), "--out", str(out)]) == 0
+    for name in ("table1.md", "table1.csv", "curves_planar.png", "curves_planar.svg"):
+        assert (out / name).stat().st_size > 0
+    assert "| planar | cnn-gn | 1 | 300,000 | 250.0 +- 0.0 |" in (out / "table1.md").read_text()
+
+
+def test_report_of_an_empty_folder_is_a_clear_error(tmp_path, capsys):
+    assert main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    assert "no run folders" in capsys.readouterr().err
