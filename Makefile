@@ -38,6 +38,7 @@ train: $(STAMP)
 
 benchmark: $(STAMP)
 	MUJOCO_GL=egl $(BIN)/python benchmarks/env_throughput.py
+	$(BIN)/python benchmarks/train_throughput.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
