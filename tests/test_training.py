@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -174,15 +175,11 @@ def test_checkpoint_of_another_model_or_env_is_a_clear_error(tmp_path, capsys):
     gn = train_config(env="planar", model="gn", **small)
     train(gn, prepare_run(gn, tmp_path, "gn"))
     mlp_dir = prepare_run(gn.replace(model="mlp"), tmp_path, "mlp")
-    (mlp_dir / "checkpoints").mkdir()
-    for f in (tmp_path / "gn" / "checkpoints").glob("step_000000128.*"):
-        (mlp_dir / "checkpoints" / f.name).write_bytes(f.read_bytes())
+    shutil.copytree(tmp_path / "gn" / "checkpoints", mlp_dir / "checkpoints")
     assert main(["--resume", str(mlp_dir)]) == 2
     assert "is a 'gn' model, the run 'mlp'" in capsys.readouterr().err
     iiwa_dir = prepare_run(gn.replace(env="iiwa"), tmp_path, "iiwa")
-    (iiwa_dir / "checkpoints").mkdir()
-    for f in (tmp_path / "gn" / "checkpoints").glob("step_000000128.*"):
-        (iiwa_dir / "checkpoints" / f.name).write_bytes(f.read_bytes())
+    shutil.copytree(tmp_path / "gn" / "checkpoints", iiwa_dir / "checkpoints")
     assert main(["--resume", str(iiwa_dir)]) == 2
     assert "does not fit this run" in capsys.readouterr().err
     (iiwa_dir / "checkpoints" / "step_000000128.zip").write_bytes(b"garbage")

@@ -25,7 +25,11 @@ def _worker(remote, parent_remote, env_fns: CloudpickleWrapper) -> None:
     parent_remote.close()
     envs = DummyVecEnv(env_fns.var)
     while True:
-        command, data = remote.recv()
+        try:
+            command, data = remote.recv()
+        except EOFError:  # the main process is gone (killed): nothing left to serve
+            envs.close()
+            return
         if command == "step":
             remote.send(envs.step(data))
         elif command == "reset":
