@@ -14,6 +14,7 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from diagrams.builder import build_reach_diagram
 from diagrams.config import TaskConfig
+from diagrams.joint_indices import local_position_index, local_velocity_index
 from diagrams.policy_system import Policy, PolicySystem
 
 LOGGED = ("robot_state", "end_effector", "target_position", "reward", "distance")
@@ -123,12 +124,9 @@ class ClosedLoop:
         self._task = task
         self._simulator.set_monitor(self._stop_on_success)
         plant, robot = reach.plant, reach.robot
-        local_q = plant.GetPositionsFromArray(robot, np.arange(plant.num_positions()))
-        local_v = plant.GetVelocitiesFromArray(robot, np.arange(plant.num_velocities()))
-        q_of = {int(v): i for i, v in enumerate(local_q)}
-        v_of = {int(v): i for i, v in enumerate(local_v)}
-        self._q_index = [q_of[j.position_start()] for j in reach.controlled_joints]
-        self._v_index = [len(local_q) + v_of[j.velocity_start()] for j in reach.controlled_joints]
+        joints = list(reach.controlled_joints)
+        self._q_index = local_position_index(plant, robot, joints)  # in robot_state [q; v]
+        self._v_index = plant.num_positions(robot) + local_velocity_index(plant, robot, joints)
 
     def _stop_on_success(self, context: Context) -> EventStatus:
         distance = self._distance.Eval(self._task.GetMyContextFromRoot(context))[0]

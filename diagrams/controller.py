@@ -7,6 +7,8 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Joint, ModelInstanceIndex, MultibodyForces
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
+from diagrams.joint_indices import local_velocity_index, robot_velocities
+
 # 1/s: near a position limit the admissible speed is this gain times the distance to the limit.
 LIMIT_GAIN = 10.0
 # 1/s: held joints are servoed back to 0 with this velocity gain.
@@ -39,24 +41,16 @@ class VelocityController(LeafSystem):
         self._robot = robot
         self._plant_context = plant.CreateDefaultContext()
         self._gain = gain
-        # Robot-local velocity index of every plant velocity, to pick the robot's block.
-        self._robot_v = plant.GetVelocitiesFromArray(
-            robot, np.arange(plant.num_velocities())
-        ).astype(int)
-        local = {int(v): i for i, v in enumerate(self._robot_v)}
-        self._controlled = np.array([local[j.velocity_start()] for j in controlled], dtype=int)
-        self._held = np.array([local[j.velocity_start()] for j in held], dtype=int)
+        self._robot_v = robot_velocities(plant, robot)  # to pick the robot's block
+        self._controlled = local_velocity_index(plant, robot, controlled)
+        self._held = local_velocity_index(plant, robot, held)
         self._v_max = np.array([j.velocity_upper_limits()[0] for j in controlled])
         self._q_lower = np.full(len(self._robot_v), -np.inf)
         self._q_upper = np.full(len(self._robot_v), np.inf)
-        for joint in controlled:
-            i = local[joint.velocity_start()]
-            self._q_lower[i] = joint.position_lower_limits()[0]
-            self._q_upper[i] = joint.position_upper_limits()[0]
+        self._q_lower[self._controlled] = [j.position_lower_limits()[0] for j in controlled]
+        self._q_upper[self._controlled] = [j.position_upper_limits()[0] for j in controlled]
         actuators = [plant.get_joint_actuator(a) for a in plant.GetJointActuatorIndices(robot)]
-        self._actuated_v = np.array(
-            [local[a.joint().velocity_start()] for a in actuators], dtype=int
-        )
+        self._actuated_v = local_velocity_index(plant, robot, [a.joint() for a in actuators])
         self._effort = np.array([a.effort_limit() for a in actuators])
         self._zero_vdot = np.zeros(plant.num_velocities())
         self._no_forces = MultibodyForces(plant)

@@ -10,6 +10,7 @@ from pydrake.multibody.tree import Frame, Joint
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from diagrams.config import TaskConfig
+from diagrams.joint_indices import local_velocity_index
 
 
 def sample_target(config: TaskConfig, rng: np.random.Generator) -> np.ndarray:
@@ -48,14 +49,8 @@ class ReachTask(LeafSystem):
         super().__init__()
         self._config = config
         robot = controlled[0].model_instance()
-        local = {
-            int(v): i
-            for i, v in enumerate(
-                plant.GetVelocitiesFromArray(robot, np.arange(plant.num_velocities()))
-            )
-        }
         self._n = plant.num_velocities(robot)
-        self._joint_v = np.array([local[j.velocity_start()] for j in controlled], dtype=int)
+        self._joint_v = local_velocity_index(plant, robot, controlled)
         self._ee_body = int(end_effector.body().index())
         self._X_BE = end_effector.GetFixedPoseInBodyFrame()
         self._target_body = int(target.body().index())
