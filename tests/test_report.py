@@ -4,8 +4,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from diagrams.config import task_config
+from diagrams.scripted_reach import reference_score
 from training.config import train_config
-from training.report import final_performance, main, mean_curve, steps_to_threshold, table
+from training.report import (
+    final_performance,
+    find_runs,
+    findings,
+    main,
+    mean_curve,
+    steps_to_threshold,
+    table,
+)
 
 # Two seeds of one model, evaluated every 50k steps up to 300k.
 SEED0 = [(0, -350, 0.0), (50_000, -100, 0.2), (100_000, 150, 0.5), (150_000, 210, 0.7),
@@ -18,11 +28,11 @@ def _curve(rows):
     return pd.DataFrame(rows, columns=["step", "mean_return", "success_rate"])
 
 
-def _write_run(root, model, seed, rows):
-    folder = root / f"{model}-{seed}"
+def _write_run(root, model, seed, rows, env="planar", steps=300_000):
+    folder = root / f"{env}-{model}-{seed}"
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(
-        train_config("table1", env="planar", model=model, seed=seed, steps=300_000).to_json()
+        train_config("table1", env=env, model=model, seed=seed, steps=steps).to_json()
     )
     frame = _curve(rows)
     frame["std_return"] = 0.0
@@ -48,8 +58,6 @@ def test_table_mean_and_std_over_seeds_by_hand(tmp_path):
     _write_run(tmp_path, "cnn-gn", 0, SEED0)
     _write_run(tmp_path, "cnn-gn", 1, SEED1)
     _write_run(tmp_path, "mlp", 0, SEED0)
-    from training.report import find_runs
-
     summary = table(find_runs(tmp_path), window=100_000, threshold=200)
     row = summary[summary.model == "cnn-gn"].iloc[0]
     finals = np.array([250.0, 230.0])  # 750 / 3 and 690 / 3
@@ -101,3 +109,16 @@ def test_one_unreadable_run_is_skipped_and_named(tmp_path, capsys):
     assert main([str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
     assert f"skipped {broken}" in capsys.readouterr().err
     assert (tmp_path / "out" / "table1.md").exists()
+
+
+def test_iiwa_scale_free_claim_is_judged_against_the_scripted_reach(tmp_path):
+    # iiwa GN at 1.1x the scripted reach's cost from the start, MLP at 2x: only GN is near-optimal.
+    scripted = reference_score(task_config("iiwa"), episodes=100).mean_return
+    steps = range(0, 600_001, 100_000)
+    _write_run(tmp_path, "gn", 0, [(s, 1.1 * scripted, 1.0) for s in steps], "iiwa", 600_000)
+    _write_run(tmp_path, "mlp", 0, [(s, 2.0 * scripted, 1.0) for s in steps], "iiwa", 600_000)
+    runs = find_runs(tmp_path)
+    assert table(runs, 100_000, None).scripted_reach.tolist() == pytest.approx([scripted] * 2)
+    verdicts = findings(runs, 100_000).set_index("claim").verdict
+    assert verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "reproduced"
+    assert verdicts["3D: MLP near-optimal after 400-500k steps (scale-free)"] == "not reproduced"

@@ -17,6 +17,8 @@ seeds. A run that has not reached its budget is reported over its own last windo
 from __future__ import annotations
 
 import argparse
+import functools
+import json
 import re
 import sys
 from dataclasses import dataclass
@@ -31,6 +33,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from diagrams.config import TaskConfig
 from training.config import TrainConfig
 from training.run import CONFIG, RunFolder, atomic_path, write_text_atomic
 
@@ -56,6 +59,7 @@ class Run:
     threshold: float | None  # the task's report threshold
     curve: pd.DataFrame  # columns: step, mean_return, success_rate
     trained: int  # steps trained: the newest checkpoint's, or the last evaluation's
+    reference: float  # the scripted reach's mean return on the run's task (its scale)
 
     @property
     def finished(self) -> bool:
@@ -98,11 +102,20 @@ def find_runs(root: Path) -> list[Run]:
                 config.task.report_threshold,
                 curve,
                 max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])]),
+                scripted_return(json.dumps(config.task.to_dict(), sort_keys=True)),
             )
         )
     if not runs:
         raise FileNotFoundError(f"no run folders with evaluations under {root}")
     return runs
+
+
+@functools.cache
+def scripted_return(task_json: str, episodes: int = 100) -> float:
+    """The scripted reach's mean return on a task (``diagrams.scripted_reach``): its scale."""
+    from diagrams.scripted_reach import reference_score
+
+    return reference_score(TaskConfig.from_dict(json.loads(task_json)), episodes).mean_return
 
 
 def final_window(curve: pd.DataFrame, window: int, budget: int | None = None) -> pd.DataFrame:
@@ -174,6 +187,7 @@ def table(runs: list[Run], window: int, threshold: float | None) -> pd.DataFrame
                     "return_ci_high": high,
                     "success_mean": finals[:, 1].mean(),
                     "success_std": finals[:, 1].std(),
+                    "scripted_reach": group[0].reference,
                     "threshold": limit if limit is not None else np.nan,
                     "steps_to_threshold_mean": reached.mean() if len(reached) else np.nan,
                     "steps_to_threshold_std": reached.std() if len(reached) else np.nan,
@@ -190,11 +204,13 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
         "standard deviation over that window, averaged across runs); then the standard "
         "deviation over seeds and a 95 % bootstrap interval of the mean over seeds; the success "
         "rate; the steps until the evaluation return first reaches the threshold (mean +- std "
-        "over the seeds that did). `finished` counts the seeds that reached their budget.",
+        "over the seeds that did). `finished` counts the seeds that reached their budget. "
+        "`scripted reach`: the mean return of `diagrams.scripted_reach` on the same task (100 "
+        "episodes), a competent reach with no training, for the task's return scale.",
         "",
         "| task | model | seeds (finished) | steps | return +- within-run std | std over seeds "
-        "| 95 % CI | success | threshold | steps to threshold |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| 95 % CI | success | scripted reach | threshold | steps to threshold |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary.itertuples():
         if row.seeds_reaching_threshold:
@@ -212,7 +228,8 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
         lines.append(
             f"| {row.task} | {row.model} | {row.seeds} ({row.finished}) | {row.steps:,} | "
             f"{row.return_mean:.1f} +- {row.return_within_std:.1f} | {row.return_std:.1f} | "
-            f"{ci} | {row.success_mean:.0%} | {row.threshold:g} | {reach} |"
+            f"{ci} | {row.success_mean:.0%} | {row.scripted_reach:.1f} | {row.threshold:g} | "
+            f"{reach} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -248,6 +265,10 @@ def _finals(runs: list[Run], env: str, label: str, window: int) -> np.ndarray:
             if r.env == env and r.label == label and r.finished
         ]
     )
+
+
+def _mean_between(curve: pd.DataFrame, low: int, high: int) -> float:
+    return float(curve[(curve["step"] >= low) & (curve["step"] <= high)]["mean_return"].mean())
 
 
 def _early(runs: list[Run], env: str, label: str, up_to: int) -> np.ndarray:
@@ -314,15 +335,12 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         *_compare(x, y, "greater"),
     )
     for model in ("gn", "mlp"):
-        at = np.array(
-            [
-                r.curve[(r.curve["step"] >= 400_000) & (r.curve["step"] <= 500_000)][
-                    "mean_return"
-                ].mean()
-                for r in runs
-                if r.env == "iiwa" and r.label == model and r.curve["step"].max() >= 500_000
-            ]
-        )
+        group = [
+            r
+            for r in runs
+            if r.env == "iiwa" and r.label == model and r.curve["step"].max() >= 500_000
+        ]
+        at = np.array([_mean_between(r.curve, 400_000, 500_000) for r in group])
         verdict = (
             "pending"
             if not len(at)
@@ -330,6 +348,22 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         )
         add(f"3D: {model.upper()} near -60 after 400-500k steps", describe(at),
             "mean at 400k-500k within 15 of -60", verdict)  # fmt: skip
+        # The paper's "near-optimal" in its own scale: its caption calls -50 well-performing,
+        # so its GN's -61 costs 1.2x that. Ours is measured against the scripted reach.
+        ratio = np.array([a / r.reference for a, r in zip(at, group, strict=True)])
+        verdict = (
+            "pending"
+            if not len(at)
+            else ("reproduced" if ratio.mean() <= 1.25 else "not reproduced")
+        )
+        add(
+            f"3D: {model.upper()} near-optimal after 400-500k steps (scale-free)",
+            f"{ratio.mean():.2f} ({len(ratio)} seeds; return / the scripted reach's)"
+            if len(at)
+            else "-",
+            "mean at 400k-500k at most 1.25x the scripted reach's cost (paper: -61 / -50 = 1.2)",
+            verdict,
+        )
     success = np.array(
         [
             final_performance(r.curve, window, r.budget)[1]

@@ -1,0 +1,149 @@
+"""A scripted reach: a reference return for a task, with no training.
+
+At each new target, Drake's inverse kinematics finds the joint goal nearest the current pose
+(joint travel weighted by each joint's velocity limit, so in time) that puts the end effector
+within ``margin`` of the success distance of the target; every joint then moves straight to
+its goal at full speed. Not time-optimal (a trained policy may beat it), but it puts a number on
+a task's scale: what a competent reach scores under its control period, limits and reward.
+
+    python -m diagrams.scripted_reach --env iiwa --episodes 100 [--set control_period=0.01]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.solvers import Solve
+
+from diagrams.builder import END_EFFECTOR_FRAME, TARGET_FRAME
+from diagrams.config import TaskConfig, task_config
+from diagrams.env import ReachEnv
+
+
+class ScriptedReach:
+    """Actions in [-1, 1] for ``env``'s current state; ``speed`` scales them (1: full speed)."""
+
+    def __init__(self, env: ReachEnv, speed: float = 1.0, margin: float = 0.8) -> None:
+        if not 0.0 < speed <= 1.0:
+            raise ValueError(f"speed must be in (0, 1], got {speed}")
+        built = env.reach_diagram
+        self._plant = built.plant
+        self._live = env.plant_context  # the env's own: always its current state
+        self._context = built.plant.CreateDefaultContext()  # for the inverse kinematics
+        self._end_effector = built.plant.GetFrameByName(END_EFFECTOR_FRAME, built.robot)
+        self._target_frame = built.plant.GetFrameByName(TARGET_FRAME, built.target)
+        self._joints = [joint.position_start() for joint in built.controlled_joints]
+        self._limits = np.asarray(built.velocity_limits)
+        self._radius = margin * env.config.success_distance
+        self._step = env.config.control_period
+        self._speed = speed
+        self._target: np.ndarray | None = None
+        self._goal = np.zeros(len(self._joints))
+
+    def __call__(self, info: dict) -> np.ndarray:
+        """The action for the state ``info`` (the env's last info) describes."""
+        q = self._plant.GetPositions(self._live)
+        if self._target is None or not np.array_equal(self._target, info["target_position"]):
+            self._target = np.array(info["target_position"])
+            self._goal = self._solve(q)
+        # Full speed until a step or two from the goal, then proportionally.
+        travel = (self._goal - q[self._joints]) / (self._limits * 2.0 * self._step)
+        return self._speed * np.clip(travel, -1.0, 1.0)
+
+    def _solve(self, q: np.ndarray) -> np.ndarray:
+        ik = InverseKinematics(self._plant, self._context)
+        variables = ik.q()
+        others = np.setdiff1d(np.arange(len(q)), self._joints)
+        ik.prog().AddBoundingBoxConstraint(q[others], q[others], variables[others])
+        ik.AddPointToPointDistanceConstraint(
+            self._end_effector, np.zeros(3), self._target_frame, np.zeros(3), 0.0, self._radius
+        )
+        weights = np.diag(1.0 / self._limits**2)
+        ik.prog().AddQuadraticErrorCost(weights, q[self._joints], variables[self._joints])
+        ik.prog().SetInitialGuess(variables, q)
+        result = Solve(ik.prog())
+        if not result.is_success():
+            raise RuntimeError(f"inverse kinematics found no pose reaching {self._target}")
+        return result.GetSolution(variables)[self._joints]
+
+
+@dataclass(frozen=True)
+class ReferenceScore:
+    """A scripted reach's score over ``episodes`` episodes of a task."""
+
+    episodes: int
+    mean_return: float
+    std_return: float
+    success_rate: float
+    mean_length: float
+
+
+def reference_score(
+    config: TaskConfig, episodes: int = 100, seed: int = 0, speed: float = 1.0
+) -> ReferenceScore:
+    """Run the scripted reach for ``episodes`` episodes (targets from ``seed``) and score it."""
+    env = ReachEnv(config=config, camera=False)
+    policy = ScriptedReach(env, speed=speed)
+    returns, lengths, successes = [], [], []
+    try:
+        for episode in range(episodes):
+            _, info = env.reset(seed=seed + episode)
+            total, steps, done = 0.0, 0, False
+            while not done:
+                _, reward, terminated, truncated, info = env.step(policy(info))
+                total, steps, done = total + reward, steps + 1, terminated or truncated
+            returns.append(total)
+            lengths.append(steps)
+            successes.append(bool(info["is_success"]))
+    finally:
+        env.close()
+    return ReferenceScore(
+        episodes=episodes,
+        mean_return=float(np.mean(returns)),
+        std_return=float(np.std(returns)),
+        success_rate=float(np.mean(successes)),
+        mean_length=float(np.mean(lengths)),
+    )
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["control_period=0.01", "max_steps=300"]`` -> TaskConfig overrides (TOML values)."""
+    overrides = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            overrides[key] = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            overrides[key] = text  # a bare word: a string
+    return overrides
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="planar", help="a task name or a task file")
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--speed", type=float, default=1.0, help="a fraction of full speed")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args(argv)
+    try:
+        overrides = parse_overrides(args.set)
+        if "control_period" in overrides:  # one plant step per control step, as the tasks ship
+            overrides.setdefault("plant_time_step", overrides["control_period"])
+        config = task_config(args.env, args.preset, **overrides)
+        score = reference_score(config, args.episodes, args.seed, args.speed)
+    except (ValueError, FileNotFoundError) as error:
+        parser.error(str(error))
+    print(", ".join(f"{key} {value:.4g}" for key, value in asdict(score).items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,36 @@
+"""Exporting finished trials' records for git: what is copied, and that git keeps it."""
+
+import shutil
+import subprocess
+
+import pandas as pd
+import pytest
+
+from tests.helpers import ROOT, tiny_config, trained_run
+from training.export_results import main
+from training.run import RunFolder
+
+
+def test_finished_runs_are_exported_without_checkpoints(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    trained_run(grid, "finished", steps=512)  # two rollouts: the first update is logged
+    RunFolder.create(tiny_config(), grid, "unfinished")  # never trained
+    assert main([str(grid), str(tmp_path / "out")]) == 0
+    assert "exported 1 runs" in capsys.readouterr().out
+    out = tmp_path / "out" / "finished"
+    assert {p.name for p in out.iterdir()} == {"config.json", "eval.csv", "monitor", "scalars.csv"}
+    assert not list((tmp_path / "out").rglob("*.zip"))
+    assert not (tmp_path / "out" / "unfinished").exists()
+    tags = set(pd.read_csv(out / "scalars.csv").tag)
+    assert {"train/entropy_loss", "train/learning_rate"} <= tags
+
+
+@pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="no git")
+def test_git_keeps_the_exported_records():
+    # A top-level "runs/" rule once matched docs/results/table1/runs/ too: no record landed.
+    record = "docs/results/table1/runs/iiwa-gn-table1-seed0/eval.csv"
+    ignored = subprocess.run(["git", "check-ignore", "-q", record], cwd=ROOT, check=False)
+    assert ignored.returncode == 1, f"{record} is ignored by .gitignore"
+    assert (
+        subprocess.run(["git", "check-ignore", "-q", "runs/x/eval.csv"], cwd=ROOT).returncode == 0
+    )

@@ -1,0 +1,57 @@
+"""The scripted reach: a reference return that needs no training, on every shipped arm."""
+
+import numpy as np
+import pytest
+
+import diagrams
+from diagrams.config import task_config
+from diagrams.scripted_reach import ScriptedReach, main, reference_score
+
+
+@pytest.mark.parametrize("task", diagrams.TASKS)
+def test_scripted_reach_solves_every_shipped_arm(task):
+    score = reference_score(task_config(task), episodes=10)
+    assert score.success_rate == 1.0
+    assert score.mean_length < 0.5 * task_config(task).max_steps
+
+
+def test_both_references_are_on_the_paper_scale():
+    # The paper's caption: "a reward of 270 is near optimal" in 2D, "a comparably
+    # well-performing policy achieves a reward of -50" in 3D.
+    assert reference_score(task_config("planar"), episodes=20).mean_return > 270
+    assert -75 < reference_score(task_config("iiwa"), episodes=20).mean_return < -45
+
+
+def test_the_same_reach_takes_twice_the_steps_at_twice_the_control_rate():
+    at_100hz = reference_score(task_config("iiwa"), episodes=10)
+    at_50hz = reference_score(task_config("iiwa", "50hz"), episodes=10)
+    assert task_config("iiwa", "50hz").control_period == 2 * task_config("iiwa").control_period
+    assert 1.8 < at_100hz.mean_length / at_50hz.mean_length < 2.2
+    assert at_100hz.mean_return < 2 * at_50hz.mean_return  # about twice the distance summed
+
+
+def test_half_speed_is_slower_and_actions_stay_in_bounds():
+    env = diagrams.ReachEnv("iiwa", camera=False)
+    policy = ScriptedReach(env, speed=0.5)
+    _, info = env.reset(seed=1)
+    action = policy(info)
+    assert np.abs(action).max() == pytest.approx(0.5)
+    env.close()
+    full = reference_score(task_config("iiwa"), episodes=5)
+    half = reference_score(task_config("iiwa"), episodes=5, speed=0.5)
+    assert half.mean_length > 1.5 * full.mean_length
+
+
+def test_bad_speed_and_settings_are_named(capsys):
+    env = diagrams.ReachEnv("planar", camera=False)
+    with pytest.raises(ValueError, match="speed"):
+        ScriptedReach(env, speed=2.0)
+    env.close()
+    with pytest.raises(SystemExit):
+        main(["--env", "planar", "--episodes", "1", "--set", "control_perod=0.01"])
+    assert "control_perod" in capsys.readouterr().err
+
+
+def test_command_line_prints_the_score(capsys):
+    assert main(["--env", "planar", "--episodes", "2", "--set", "control_period=0.05"]) == 0
+    assert "success_rate 1" in capsys.readouterr().out
