@@ -8,6 +8,7 @@ import diagrams
 from diagrams.closed_loop import ClosedLoop
 from tests.helpers import trained_run as train_tiny
 from training.evaluate import evaluate, main
+from training.run import RunFolder
 
 GAINS = np.array([[1.5, 0.0, -0.8, 0.3, 2.0, -1.0], [0.0, 1.5, 0.5, -0.6, 1.0, 2.0]])
 
@@ -72,6 +73,20 @@ def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
         np.array(rows["end_effector"][1]) - np.array(rows["target"][1])
     )  # the distance after step 0 is the one at the start of step 1
     assert rows["distance"][0] == pytest.approx(distance)
+    # The encoder's error on these held-out frames, and by target, from the exported rows.
+    scale = RunFolder(trained_run).config.task.target_scale
+    error = np.linalg.norm(
+        np.array(rows["predicted_target"]) * scale - np.array(rows["target"])[:, :2], axis=1
+    )
+    per_episode = [error[episode == i].mean() for i in (0, 1)]
+    assert summary["encoder_error_m"] == pytest.approx(np.mean(per_episode))
+    by_target = summary["per_target"]
+    assert [row["episodes"] for row in by_target] == [1, 1]
+    assert by_target[0]["radius_to"] <= by_target[1]["radius_from"]
+    radius = [np.linalg.norm(np.array(rows["target"])[episode == i][0, :2]) for i in (0, 1)]
+    nearest = int(np.argmin(radius))
+    assert by_target[0]["encoder_error_m"] == pytest.approx(per_episode[nearest])
+    assert by_target[0]["mean_return"] == pytest.approx(returns[nearest])
     assert video.stat().st_size > 1000
     import imageio.v3 as iio
 

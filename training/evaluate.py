@@ -88,6 +88,34 @@ def trajectory_table(episodes: list[Episode]) -> pa.Table:
     return pa.table(columns)
 
 
+def encoder_error(episode: Episode, target_scale: float) -> float:
+    """The encoder's mean error (m) over an episode's frames: its estimate against the truth."""
+    truth = episode.target[:, :2]
+    return float(np.linalg.norm(episode.predicted_target * target_scale - truth, axis=1).mean())
+
+
+def per_target(episodes: list[Episode], target_scale: float, bins: int = 4) -> list[dict]:
+    """Success, return and (for image models) the encoder's error by the target's distance from
+    the base: ``bins`` groups of episodes of about equal size, nearest first."""
+    radius = np.array([np.linalg.norm(e.target[0, :2]) for e in episodes])
+    rows = []
+    for group in np.array_split(np.argsort(radius, kind="stable"), min(bins, len(episodes))):
+        chosen = [episodes[i] for i in group]
+        row = {
+            "radius_from": float(radius[group].min()),
+            "radius_to": float(radius[group].max()),
+            "episodes": len(chosen),
+            "success_rate": float(np.mean([e.success for e in chosen])),
+            "mean_return": float(np.mean([e.episode_return for e in chosen])),
+        }
+        if chosen[0].predicted_target is not None:
+            row["encoder_error_m"] = float(
+                np.mean([encoder_error(e, target_scale) for e in chosen])
+            )
+        rows.append(row)
+    return rows
+
+
 def evaluate(
     run_dir: Path,
     episodes: int,
@@ -163,7 +191,11 @@ def evaluate(
         "std_return": float(np.std([e.episode_return for e in results])),
         "success_rate": float(np.mean([e.success for e in results])),
         "mean_length": float(np.mean([e.length for e in results])),
+        "per_target": per_target(results, config.task.target_scale),
     }
+    if images:
+        errors = [encoder_error(e, config.task.target_scale) for e in results]
+        summary["encoder_error_m"] = float(np.mean(errors))
     if visualizer is not None:
         summary["meshcat"] = visualizer.web_url()
     return summary
@@ -214,7 +246,13 @@ def main(argv: list[str] | None = None) -> int:
         f"{summary['episodes']} episodes: return {summary['mean_return']:.1f} "
         f"+- {summary['std_return']:.1f}, success {summary['success_rate']:.0%}, "
         f"length {summary['mean_length']:.1f}"
+        + (
+            f", encoder error {summary['encoder_error_m']:.3f} m"
+            if "encoder_error_m" in summary
+            else ""
+        )
     )
+    print(_per_target_table(summary["per_target"]))
     if args.export:
         print(f"trajectories: {args.export} (schema: docs/trajectories.md)")
     if args.video:
@@ -224,6 +262,21 @@ def main(argv: list[str] | None = None) -> int:
         if sys.stdin.isatty():
             input()
     return 0
+
+
+def _per_target_table(rows: list[dict]) -> str:
+    encoder = "encoder_error_m" in rows[0]
+    lines = [
+        "target distance from the base (m) | episodes | success | mean return"
+        + (" | encoder error (m)" if encoder else "")
+    ]
+    for row in rows:
+        line = (
+            f"{row['radius_from']:.2f}-{row['radius_to']:.2f} | {row['episodes']} | "
+            f"{row['success_rate']:.0%} | {row['mean_return']:.1f}"
+        )
+        lines.append(line + (f" | {row['encoder_error_m']:.3f}" if encoder else ""))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
