@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from diagrams.config import task_config
 from tests.helpers import TINY_ARGS, rows, tiny_config, train_process, trained_run
 from training.algorithm import DecayingLearningRate
 from training.checkpoints import latest_checkpoint
@@ -393,3 +394,8 @@ def test_config_json_round_trip_keeps_the_task_whole(tmp_path):
 def test_a_config_json_of_before_the_sub_configs_still_reads():
     old = TrainConfig.from_json(Path("docs/results/planar-cnn-gn-seed0/config.json"))
     assert (old.ppo.batch_size, old.encoder.lr, old.task.name) == (160, 2.5e-4, "planar")
+    assert old.task == train_config("paper", env="planar").task
+    # The iiwa controlled at 50 Hz then; its task file now says 100 Hz.
+    iiwa = Path("docs/results/table1/runs-iiwa-50hz/iiwa-mlp-table1-seed0/config.json")
+    old = TrainConfig.from_json(iiwa)
+    assert old.task == task_config("iiwa", "50hz") != train_config("table1", env="iiwa").task

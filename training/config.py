@@ -170,11 +170,21 @@ class TrainConfig:
         return from_dict(cls, _upgrade(data), where)
 
 
+# How each task file has changed since flat config.json files (which hold no task) were written:
+# such a run ran on its task file with these values.
+TASK_CHANGES_SINCE_FLAT = {"iiwa": {"control_period": 0.02, "plant_time_step": 0.02}}
+
+
 def _upgrade(data: Any) -> Any:
-    """A config.json of before the sub-configs (flat PPO and encoder_* keys) in today's shape."""
+    """A config.json of before the sub-configs (flat PPO and encoder_* keys, no task) in today's
+    shape, with the task as it was then."""
     if not isinstance(data, dict) or "ppo" in data:
         return data
     data = dict(data)
+    env, preset = data.get("env"), data.get("preset", "paper")
+    if "task" not in data and env in TASK_CHANGES_SINCE_FLAT and preset in ENV_PRESET:
+        then = task_config(env, ENV_PRESET[preset], **TASK_CHANGES_SINCE_FLAT[env])
+        data["task"] = then.to_dict()
     ppo = {f.name: data.pop(f.name) for f in dataclasses.fields(PPOConfig) if f.name in data}
     encoder = {
         f.name: data.pop(f"encoder_{f.name}")
