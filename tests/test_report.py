@@ -13,6 +13,7 @@ from training.report import (
     findings,
     main,
     mean_curve,
+    plot_curves,
     steps_to_threshold,
     table,
 )
@@ -28,12 +29,11 @@ def _curve(rows):
     return pd.DataFrame(rows, columns=["step", "mean_return", "success_rate"])
 
 
-def _write_run(root, model, seed, rows, env="planar", steps=300_000):
-    folder = root / f"{env}-{model}-{seed}"
+def _write_run(root, model, seed, rows, env="planar", steps=300_000, **options):
+    config = train_config("table1", env=env, model=model, seed=seed, steps=steps, **options)
+    folder = root / config.name
     folder.mkdir(parents=True)
-    (folder / "config.json").write_text(
-        train_config("table1", env=env, model=model, seed=seed, steps=steps).to_json()
-    )
+    (folder / "config.json").write_text(config.to_json())
     frame = _curve(rows)
     frame["std_return"] = 0.0
     frame["mean_length"] = 100.0
@@ -86,6 +86,7 @@ def test_report_writes_table_and_figures(tmp_path):
     assert main([str(tmp_path / "runs"), "--out", str(out)]) == 0
     for name in ("table1.md", "table1.csv", "curves_planar.png", "curves_planar.svg"):
         assert (out / name).stat().st_size > 0
+    assert not list(out.glob("curves_planar_*"))  # no ablation runs, no ablation figures
     # 250 over 200k-300k (240, 250, 260), +- the within-run std of those three.
     assert (
         "| planar | cnn-gn | 1 (1) | 300,000 | 250.0 +- 8.2 | 0.0 | - |"
@@ -93,6 +94,17 @@ def test_report_writes_table_and_figures(tmp_path):
     )
     findings = (out / "findings.md").read_text()
     assert "2D: CNN-GN matches GN" in findings and "inconclusive (under 2 seeds)" in findings
+
+
+def test_ablation_runs_get_a_figure_of_their_own(tmp_path):
+    runs = tmp_path / "runs"
+    _write_run(runs, "cnn-gn", 0, SEED0)
+    _write_run(runs, "cnn-gn", 0, SEED1, input_models=False)
+    written = [p.name for p in plot_curves(find_runs(runs), tmp_path)]
+    assert written == [
+        "curves_planar.png", "curves_planar.svg",
+        "curves_planar_input_models.png", "curves_planar_input_models.svg",
+    ]  # fmt: skip
 
 
 def test_report_of_an_empty_folder_is_a_clear_error(tmp_path, capsys):
