@@ -48,6 +48,11 @@ def test_tiny_grid_on_local_ray_produces_table_and_figures(tmp_path, capsys):
     assert main(longer) == 0
     assert "skipped" not in capsys.readouterr().out
     assert all(trial_state(out / name, 512) == "finished" for name in names)
+    # A finished trial of another experiment is not taken for this one's; other workers are.
+    assert main([*longer, "--set", "eval_episodes=3"]) == 1
+    assert capsys.readouterr().out.count("was run with other settings") == 4
+    assert main([*longer, "--set", "workers=1"]) == 0
+    assert capsys.readouterr().out.count("skipped (finished)") == 4
 
 
 def test_failed_trial_is_reported_and_the_others_go_on(tmp_path, capsys):

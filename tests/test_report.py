@@ -1,5 +1,7 @@
 """The report's aggregation, against numbers worked out by hand from small fixture CSVs."""
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -134,3 +136,52 @@ def test_iiwa_scale_free_claim_is_judged_against_the_scripted_reach(tmp_path):
     verdicts = findings(runs, 100_000).set_index("claim").verdict
     assert verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "reproduced"
     assert verdicts["3D: MLP near-optimal after 400-500k steps (scale-free)"] == "not reproduced"
+
+
+def test_runs_of_another_env_setting_are_labelled_apart(tmp_path, capsys):
+    # The iiwa at 50 Hz (its task file now says 100 Hz) is not averaged with 100 Hz runs.
+    steps = range(0, 300_001, 100_000)
+    _write_run(tmp_path, "gn", 0, [(s, -60.0, 1.0) for s in steps], "iiwa")
+    at_50hz = train_config("table1", env="iiwa", model="gn", seed=1, steps=300_000)
+    at_50hz = at_50hz.replace(task=task_config("iiwa", "50hz"))
+    folder = tmp_path / "iiwa-gn-50hz"
+    folder.mkdir()
+    (folder / "config.json").write_text(at_50hz.to_json())
+    _curve([(s, -25.0, 1.0) for s in steps]).assign(std_return=0.0, mean_length=50.0).to_csv(
+        folder / "eval.csv", index=False
+    )
+    summary = table(find_runs(tmp_path), 100_000, None).set_index("model")
+    assert summary.loc["gn", "seeds"] == 1
+    labelled = "gn {control_period=0.02, plant_time_step=0.02}"
+    assert summary.loc[labelled, "seeds"] == 1
+    assert summary.loc[labelled, "scripted_reach"] > summary.loc["gn", "scripted_reach"]
+
+
+def test_a_run_without_a_scripted_reach_is_still_reported(tmp_path, capsys):
+    config = train_config("table1", env="planar", model="gn", steps=300_000)
+    config = config.replace(task=config.task.replace(robot_sdf="/nowhere/arm.sdf"))
+    folder = tmp_path / "moved-arm"
+    folder.mkdir()
+    (folder / "config.json").write_text(config.to_json())
+    _curve(SEED0).assign(std_return=0.0, mean_length=100.0).to_csv(folder / "eval.csv", index=False)
+    (run,) = find_runs(tmp_path)
+    assert np.isnan(run.reference) and run.label == "gn {robot_sdf=/nowhere/arm.sdf}"
+    assert "no scripted reach for" in capsys.readouterr().err
+
+
+def test_other_runs_and_dotted_task_names_get_their_own_figures(tmp_path):
+    _write_run(tmp_path, "gn", 0, SEED0)
+    _write_run(tmp_path, "gn", 0, SEED1, input_models=False)  # no figure of its own: "other"
+    runs = [dataclasses.replace(r, env="ur5.v2") for r in find_runs(tmp_path)]
+    assert [p.name for p in plot_curves(runs, tmp_path)] == [
+        "curves_ur5.v2.png", "curves_ur5.v2.svg",
+        "curves_ur5.v2_other.png", "curves_ur5.v2_other.svg",
+    ]  # fmt: skip
+
+
+def test_no_cost_ratio_against_a_scripted_reach_that_is_not_a_cost(tmp_path):
+    steps = range(0, 600_001, 100_000)
+    _write_run(tmp_path, "gn", 0, [(s, -28.0, 1.0) for s in steps], "iiwa", 600_000)
+    runs = [dataclasses.replace(r, reference=5.0) for r in find_runs(tmp_path)]
+    verdicts = findings(runs, 100_000).set_index("claim").verdict
+    assert verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "pending"

@@ -89,6 +89,15 @@ def trial_state(run_dir: Path, steps: int | None = None) -> str:
     return "finished" if finished else "interrupted"
 
 
+# Settings that say how a trial runs, not what it is: a rerun may change them.
+EXECUTION = ("steps", "workers", "update_threads")
+
+
+def other_settings(run: TrainConfig, config: TrainConfig) -> bool:
+    """Whether a run folder's trial is another experiment than ``config``'s."""
+    return run.replace(**{name: getattr(config, name) for name in EXECUTION}) != config
+
+
 def run_trial(config_json: str, run_dir: str) -> dict:
     """One trial, in a Ray worker: a fresh run, or the continuation of an interrupted one."""
     from training.loop import train
@@ -99,7 +108,7 @@ def run_trial(config_json: str, run_dir: str) -> dict:
     if trial_state(folder) == "new":
         return train(RunFolder.create(config, folder.parent, folder.name))
     run = RunFolder(folder)
-    if run.config.replace(steps=config.steps) != config:
+    if other_settings(run.config, config):
         raise ValueError(f"{folder} was run with other settings; remove it or use another --out")
     return train(run, resume=True, steps=config.steps)  # a new budget: trained on to it
 
@@ -121,6 +130,11 @@ def run_grid(
         for config in configs:
             run_dir = out / config.name
             if trial_state(run_dir, config.steps) == "finished":
+                if other_settings(TrainConfig.from_json(run_dir / CONFIG), config):
+                    error = f"{run_dir} was run with other settings; remove it or use another --out"
+                    results[config.name] = {"status": "failed", "error": error}
+                    print(f"{config.name}: {_describe(results[config.name])}", flush=True)
+                    continue
                 results[config.name] = {"status": "skipped (finished)"}
                 print(f"{config.name}: skipped (finished)", flush=True)
                 continue

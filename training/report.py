@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from diagrams.config import TaskConfig
-from training.config import TrainConfig
+from diagrams.config import TASKS, TaskConfig, task_config
+from training.config import ENV_PRESET, TrainConfig
 from training.run import CONFIG, RunFolder, atomic_path, write_text_atomic
 
 MODEL_ORDER = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
@@ -74,7 +74,22 @@ def label_of(config: TrainConfig) -> str:
         label += f" ({config.node_actions} node actions)"
     if config.preset != "table1":  # Table 1's own setting goes unmarked
         label += f" [{config.preset}]"
-    return label
+    return label + _task_changes(config)
+
+
+def _task_changes(config: TrainConfig) -> str:
+    """`` {key=value, ...}``: where the run's task differs from its task file today (e.g. the
+    iiwa's runs at 50 Hz), so runs of different envs are never averaged together."""
+    if config.task.name not in TASKS:
+        return ""
+    now = task_config(config.task.name, ENV_PRESET[config.preset]).to_dict()
+    then = config.task.to_dict()
+    changed = [key for key in then if then[key] != now.get(key) and key != "camera"]
+    changed += ["camera"] if then["camera"] != now["camera"] else []
+    if not changed:
+        return ""
+    shown = [f"{key}={then[key]}" if key != "camera" else "camera" for key in changed[:3]]
+    return " {" + ", ".join(shown) + (", ..." if len(changed) > 3 else "") + "}"
 
 
 def find_runs(root: Path) -> list[Run]:
@@ -102,12 +117,20 @@ def find_runs(root: Path) -> list[Run]:
                 config.task.report_threshold,
                 curve,
                 max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])]),
-                scripted_return(json.dumps(config.task.to_dict(), sort_keys=True)),
+                _reference(config, folder.path),
             )
         )
     if not runs:
         raise FileNotFoundError(f"no run folders with evaluations under {root}")
     return runs
+
+
+def _reference(config: TrainConfig, path: Path) -> float:
+    try:
+        return scripted_return(json.dumps(config.task.to_dict(), sort_keys=True))
+    except (ValueError, FileNotFoundError, RuntimeError) as error:  # e.g. its SDF is elsewhere
+        print(f"no scripted reach for {path}: {error}", file=sys.stderr)
+        return float("nan")
 
 
 @functools.cache
@@ -350,16 +373,18 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
             "mean at 400k-500k within 15 of -60", verdict)  # fmt: skip
         # The paper's "near-optimal" in its own scale: its caption calls -50 well-performing,
         # so its GN's -61 costs 1.2x that. Ours is measured against the scripted reach.
-        ratio = np.array([a / r.reference for a, r in zip(at, group, strict=True)])
+        ratio = np.array(
+            [a / r.reference for a, r in zip(at, group, strict=True) if r.reference < 0]
+        )  # a cost ratio: only where the scripted reach's return is a cost (negative)
         verdict = (
             "pending"
-            if not len(at)
+            if not len(ratio)
             else ("reproduced" if ratio.mean() <= 1.25 else "not reproduced")
         )
         add(
             f"3D: {model.upper()} near-optimal after 400-500k steps (scale-free)",
             f"{ratio.mean():.2f} ({len(ratio)} seeds; return / the scripted reach's)"
-            if len(at)
+            if len(ratio)
             else "-",
             "mean at 400k-500k at most 1.25x the scripted reach's cost (paper: -61 / -50 = 1.2)",
             verdict,
@@ -421,17 +446,19 @@ def _figure(runs: list[Run], labels: list[str], black: str, title: str, path: Pa
     figure.tight_layout()
     written = []
     for suffix in ("png", "svg"):
-        with atomic_path(path.with_suffix(f".{suffix}")) as tmp:
+        file = path.parent / f"{path.name}.{suffix}"  # not with_suffix: a task name may hold a dot
+        with atomic_path(file) as tmp:
             figure.savefig(tmp, dpi=150, format=suffix)
-        written.append(path.with_suffix(f".{suffix}"))
+        written.append(file)
     plt.close(figure)
     return written
 
 
 def plot_curves(runs: list[Run], out: Path) -> list[Path]:
     """Evaluation return against steps, mean and a std band per model: ``curves_TASK`` with the
-    Table 1 models (paper Figs. 3-4; CNN-GN in black) and ``curves_TASK_ABLATION`` for each
-    ablation with runs beyond its reference (Figs. 5-6)."""
+    Table 1 models (paper Figs. 3-4; CNN-GN in black), ``curves_TASK_ABLATION`` for each
+    ablation with runs beyond its reference (Figs. 5-6) and ``curves_TASK_other`` for any runs
+    in neither."""
     written = []
     for env in sorted({r.env for r in runs}):
         here = [r for r in runs if r.env == env]
@@ -447,6 +474,11 @@ def plot_curves(runs: list[Run], out: Path) -> list[Path]:
             title = f"{env}, {name.replace('_', ' ')}: mean +- std over seeds"
             path = out / f"curves_{safe}_{name}"
             written += _figure(here, present, present[0], title, path)
+        shown = {*main_labels, *(label for group in ABLATION_FIGURES.values() for label in group)}
+        other = _ordered(labels - shown)
+        if other:
+            title = f"{env}, other runs: mean +- std over seeds"
+            written += _figure(here, other, "cnn-gn", title, out / f"curves_{safe}_other")
     return written
 
 
