@@ -43,10 +43,15 @@ class CameraConfig:
     clear_color: tuple[float, float, float] = (0.9, 0.9, 1.0)
     sun: bool = False  # a sun and a fill light instead of the flat headlight
     blur: bool = False  # 3x3 Gaussian on the grey image (the authors' 3D pipeline)
+    # The encoder's input normalisation, (grey / 255 - pixel_mean) / pixel_std: the task's own
+    # image statistics (`python -m diagrams.scripted_reach --image-statistics`); by default the
+    # authors' 2D ones.
+    pixel_mean: float = 0.885
+    pixel_std: float = 0.14
 
     def __post_init__(self) -> None:
         check_fields(self)
-        _positive(self, "height", "view_half_width", "width_px", "height_px")
+        _positive(self, "height", "view_half_width", "width_px", "height_px", "pixel_std")
 
     @property
     def fov_y(self) -> float:

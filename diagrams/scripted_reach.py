@@ -110,6 +110,27 @@ def reference_score(
     )
 
 
+def image_statistics(config: TaskConfig, episodes: int = 20, seed: int = 0) -> tuple[float, float]:
+    """Mean and std of grey / 255 over the frames of ``episodes`` scripted reaches: the poses a
+    competent policy passes through, for the task camera's ``pixel_mean`` and ``pixel_std``."""
+    env = ReachEnv(config=config, camera=True)
+    policy = ScriptedReach(env)
+    frames = []
+    try:
+        for episode in range(episodes):
+            observation, info = env.reset(seed=seed + episode)
+            frames.append(observation["image"])
+            done = False
+            while not done:
+                observation, _, terminated, truncated, info = env.step(policy(info))
+                frames.append(observation["image"])
+                done = terminated or truncated
+    finally:
+        env.close()
+    grey = np.stack(frames).astype(np.float64) / 255.0
+    return float(grey.mean()), float(grey.std())
+
+
 def parse_overrides(items: list[str]) -> dict:
     """``["control_period=0.01", "max_steps=300"]`` -> TaskConfig overrides (TOML values)."""
     overrides = {}
@@ -132,12 +153,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--speed", type=float, default=1.0, help="a fraction of full speed")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument(
+        "--image-statistics", action="store_true",
+        help="print the mean and std of the camera's grey frames (for [camera] pixel_mean/std)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     try:
         overrides = parse_overrides(args.set)
         if "control_period" in overrides:  # one plant step per control step, as the tasks ship
             overrides.setdefault("plant_time_step", overrides["control_period"])
         config = task_config(args.env, args.preset, **overrides)
+        if args.image_statistics:
+            mean, std = image_statistics(config, args.episodes, args.seed)
+            print(f"pixel_mean = {mean:.3f}\npixel_std = {std:.3f}")
+            return 0
         score = reference_score(config, args.episodes, args.seed, args.speed)
     except (ValueError, FileNotFoundError) as error:
         parser.error(str(error))

@@ -38,14 +38,22 @@ def graph_dict(graph: Any) -> dict:
 
 
 def policy_kwargs(
-    variant: str, graph: Any, input_models: bool | None = None, node_actions: str = "pooled"
+    variant: str,
+    graph: Any,
+    input_models: bool | None = None,
+    node_actions: str = "pooled",
+    pixel_mean: float = 0.885,
+    pixel_std: float = 0.14,
 ) -> dict:
-    """PPO ``policy_kwargs`` for a variant by name, with the ablation options."""
+    """PPO ``policy_kwargs`` for a variant by name, with the ablation options and the image
+    normalisation (the task camera's ``pixel_mean``, ``pixel_std``)."""
     return {
         "variant": variant,
         "graph": graph_dict(graph),
         "input_models": input_models,
         "node_actions": node_actions,
+        "pixel_mean": pixel_mean,
+        "pixel_std": pixel_std,
     }
 
 

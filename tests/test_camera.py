@@ -51,3 +51,38 @@ def test_planar_shades_separate_in_grey(planar_env):
         grey[name] = int(image[int(row), int(column)])
     levels = sorted(grey.values())
     assert np.min(np.diff(levels)) >= 10, grey
+
+
+@pytest.mark.parametrize("task", ["iiwa", "panda"])
+def test_the_encoder_sees_the_tasks_frames_normalised(task):
+    # The paper's "normalized grayscale image": with the task camera's own statistics, frames
+    # along scripted reaches come out at about zero mean and unit spread (with the 2D ones the
+    # iiwa's were at -1.9).
+    import torch as th
+
+    from diagrams.config import task_config
+    from diagrams.env import ReachEnv
+    from diagrams.scripted_reach import ScriptedReach
+    from models import ReachPolicy
+    from training.config import train_config
+
+    config = train_config("table1", env=task, model="cnn-gn")
+    env = ReachEnv(config=config.task)
+    policy = ReachPolicy(
+        env.observation_space, env.action_space, lambda _: 0.0,
+        **config.policy_kwargs(env.kinematic_graph),
+    )  # fmt: skip
+    scripted = ScriptedReach(env)
+    frames = []
+    for seed in (100, 101, 102):  # not the seeds the statistics were measured on
+        observation, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            frames.append(observation["image"])
+            observation, _, terminated, truncated, info = env.step(scripted(info))
+            done = terminated or truncated
+    images = th.as_tensor(np.stack(frames))
+    encoder = policy.encoder
+    x = (images.float() / 255.0 - encoder.pixel_mean) / encoder.pixel_std
+    assert encoder.pixel_mean == task_config(task).camera.pixel_mean != 0.885
+    assert abs(float(x.mean())) < 0.3 and 0.7 < float(x.std()) < 1.3

@@ -1,8 +1,11 @@
 """The experiment grid on a local Ray: a tiny grid runs, reports, skips and resumes."""
 
+import dataclasses
+
 import pytest
 
-from training.experiment import GRIDS, TASKS, main, trial_state, trials
+from training.config import train_config
+from training.experiment import GRIDS, TASKS, main, other_settings, trial_state, trials
 from training.report import main as report_main
 
 TINY = [
@@ -65,6 +68,16 @@ def test_failed_trial_is_reported_and_the_others_go_on(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "planar-mlp-table1-seed0: FAILED" in captured.out
     assert trial_state(out / "planar-mlp-table1-seed1") == "finished"
+
+
+def test_which_differences_make_another_experiment():
+    gn, cnn = (train_config("table1", env="iiwa", model=m) for m in ("gn", "cnn-gn"))
+    new_camera = dataclasses.replace(gn.task.camera, pixel_mean=0.5)
+    assert not other_settings(gn.replace(workers=1, update_threads=2, steps=5), gn)
+    assert not other_settings(gn.replace(task=gn.task.replace(camera=new_camera)), gn)
+    assert other_settings(cnn.replace(task=cnn.task.replace(camera=new_camera)), cnn)
+    assert other_settings(gn.replace(task=gn.task.replace(control_period=0.02)), gn)
+    assert other_settings(gn.replace(seed=1), gn)
 
 
 def test_bad_grid_arguments(capsys):

@@ -13,6 +13,7 @@ from training.report import (
     final_performance,
     find_runs,
     findings,
+    label_of,
     main,
     mean_curve,
     plot_curves,
@@ -155,6 +156,14 @@ def test_runs_of_another_env_setting_are_labelled_apart(tmp_path, capsys):
     labelled = "gn {control_period=0.02, plant_time_step=0.02}"
     assert summary.loc[labelled, "seeds"] == 1
     assert summary.loc[labelled, "scripted_reach"] > summary.loc["gn", "scripted_reach"]
+
+
+def test_the_camera_marks_only_models_that_see(tmp_path):
+    config = train_config("table1", env="iiwa", model="gn")
+    camera = dataclasses.replace(config.task.camera, pixel_mean=0.885, pixel_std=0.14)
+    assert label_of(config.replace(task=config.task.replace(camera=camera))) == "gn"
+    cnn = train_config("table1", env="iiwa", model="cnn-gn")
+    assert label_of(cnn.replace(task=cnn.task.replace(camera=camera))) == "cnn-gn {camera}"
 
 
 def test_a_run_without_a_scripted_reach_is_still_reported(tmp_path, capsys):

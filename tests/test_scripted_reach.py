@@ -55,3 +55,9 @@ def test_bad_speed_and_settings_are_named(capsys):
 def test_command_line_prints_the_score(capsys):
     assert main(["--env", "planar", "--episodes", "2", "--set", "control_period=0.05"]) == 0
     assert "success_rate 1" in capsys.readouterr().out
+
+
+def test_image_statistics_on_the_command_line(capsys):
+    assert main(["--env", "planar", "--episodes", "2", "--image-statistics"]) == 0
+    mean, std = (float(line.split("=")[1]) for line in capsys.readouterr().out.splitlines())
+    assert 0.85 < mean < 0.95 and 0.03 < std < 0.15  # a light background, a few dark links

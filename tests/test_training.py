@@ -1,5 +1,6 @@
 """Training end to end on the real envs: learning, resume after kills and signals, bad input."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -398,4 +399,6 @@ def test_a_config_json_of_before_the_sub_configs_still_reads():
     # The iiwa controlled at 50 Hz then; its task file now says 100 Hz.
     iiwa = Path("docs/results/table1/runs-iiwa-50hz/iiwa-mlp-table1-seed0/config.json")
     old = TrainConfig.from_json(iiwa)
-    assert old.task == task_config("iiwa", "50hz") != train_config("table1", env="iiwa").task
+    then = task_config("iiwa", "50hz")  # and the 2D image normalisation
+    then = then.replace(camera=dataclasses.replace(then.camera, pixel_mean=0.885, pixel_std=0.14))
+    assert old.task == then != train_config("table1", env="iiwa").task

@@ -11,7 +11,7 @@ import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
-from models import EncoderTrainer, ImageFeatureRolloutBuffer, ReachPolicy, policy_kwargs
+from models import EncoderTrainer, ImageFeatureRolloutBuffer, ReachPolicy
 from training.config import EncoderConfig, TrainConfig
 
 
@@ -127,7 +127,7 @@ def build_model(config: TrainConfig, env: VecEnv) -> EncoderPPO:
         ReachPolicy,
         env,
         **config.ppo.algorithm_kwargs(),
-        policy_kwargs=policy_kwargs(config.model, graph, config.input_models, config.node_actions),
+        policy_kwargs=config.policy_kwargs(graph),
         encoder=config.encoder,
         update_threads=config.update_threads,
         seed=config.seed,

@@ -22,7 +22,7 @@ from gymnasium import spaces
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv
 
-from models import ReachPolicy, policy_kwargs
+from models import ReachPolicy
 from training.algorithm import EncoderPPO, build_model
 from training.config import TrainConfig
 from training.run import RunFolder, atomic_path
@@ -75,7 +75,7 @@ def load_policy(
     """The policy of a model zip (best, final or a checkpoint), for inference, and its step."""
     data, params = _read_zip(path)
     _check_variant(path, data, config)
-    kwargs = policy_kwargs(config.model, graph, config.input_models, config.node_actions)
+    kwargs = config.policy_kwargs(graph)
     policy = ReachPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
     _load_state(policy, params.get("policy", {}), path, "policy")
     step = data.get("num_timesteps")

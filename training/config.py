@@ -127,6 +127,16 @@ class TrainConfig:
         if self.task is None:
             object.__setattr__(self, "task", task_config(self.env, ENV_PRESET[self.preset]))
 
+    def policy_kwargs(self, graph: Any) -> dict:
+        """The policy's ``policy_kwargs`` for this run, on the env's kinematic graph."""
+        from models import policy_kwargs
+
+        camera = self.task.camera
+        return policy_kwargs(
+            self.model, graph, self.input_models, self.node_actions,
+            camera.pixel_mean, camera.pixel_std,
+        )  # fmt: skip
+
     @property
     def camera(self) -> bool:
         return variant(self.model).uses_images
@@ -172,7 +182,13 @@ class TrainConfig:
 
 # How each task file has changed since flat config.json files (which hold no task) were written:
 # such a run ran on its task file with these values.
-TASK_CHANGES_SINCE_FLAT = {"iiwa": {"control_period": 0.02, "plant_time_step": 0.02}}
+TASK_CHANGES_SINCE_FLAT = {
+    "iiwa": {
+        "control_period": 0.02,
+        "plant_time_step": 0.02,
+        "camera": {"pixel_mean": 0.885, "pixel_std": 0.14},
+    }
+}
 
 
 def _upgrade(data: Any) -> Any:
@@ -183,8 +199,13 @@ def _upgrade(data: Any) -> Any:
     data = dict(data)
     env, preset = data.get("env"), data.get("preset", "paper")
     if "task" not in data and env in TASK_CHANGES_SINCE_FLAT and preset in ENV_PRESET:
-        then = task_config(env, ENV_PRESET[preset], **TASK_CHANGES_SINCE_FLAT[env])
-        data["task"] = then.to_dict()
+        now = task_config(env, ENV_PRESET[preset]).to_dict()
+        changes = TASK_CHANGES_SINCE_FLAT[env]
+        data["task"] = {
+            **now,
+            **changes,
+            "camera": {**now["camera"], **changes.get("camera", {})},
+        }
     ppo = {f.name: data.pop(f.name) for f in dataclasses.fields(PPOConfig) if f.name in data}
     encoder = {
         f.name: data.pop(f"encoder_{f.name}")

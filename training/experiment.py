@@ -94,8 +94,12 @@ EXECUTION = ("steps", "workers", "update_threads")
 
 
 def other_settings(run: TrainConfig, config: TrainConfig) -> bool:
-    """Whether a run folder's trial is another experiment than ``config``'s."""
-    return run.replace(**{name: getattr(config, name) for name in EXECUTION}) != config
+    """Whether a run folder's trial is another experiment than ``config``'s (the camera's
+    settings do not matter to a model that does not see)."""
+    same = {name: getattr(config, name) for name in EXECUTION}
+    if not config.camera:
+        same["task"] = run.task.replace(camera=config.task.camera)
+    return run.replace(**same) != config
 
 
 def run_trial(config_json: str, run_dir: str) -> dict:

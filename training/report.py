@@ -79,13 +79,14 @@ def label_of(config: TrainConfig) -> str:
 
 def _task_changes(config: TrainConfig) -> str:
     """`` {key=value, ...}``: where the run's task differs from its task file today (e.g. the
-    iiwa's runs at 50 Hz), so runs of different envs are never averaged together."""
+    iiwa's runs at 50 Hz), so runs of different envs are never averaged together. The camera
+    counts only for models that see."""
     if config.task.name not in TASKS:
         return ""
     now = task_config(config.task.name, ENV_PRESET[config.preset]).to_dict()
     then = config.task.to_dict()
     changed = [key for key in then if then[key] != now.get(key) and key != "camera"]
-    changed += ["camera"] if then["camera"] != now["camera"] else []
+    changed += ["camera"] if then["camera"] != now["camera"] and config.camera else []
     if not changed:
         return ""
     shown = [f"{key}={then[key]}" if key != "camera" else "camera" for key in changed[:3]]
