@@ -12,7 +12,6 @@ grid() {
   "$py" -m training.experiment --steps 1000000 --cpus-per-trial 1 --out "$out" "$@" \
     || echo "FAILED: $*"
 }
-grid --grid table1-state --seeds 1    # each state cell's seed 0 (done under campaign-stage1-v1)
+grid --grid table1-state --seeds 5    # the state cells' seeds (seed 0 of each first)
 grid --grid cnn-gn-pilots --seeds 1   # iiwa and planar, side by side
-grid --grid table1-state --seeds 5
 grid --grid ppo-presets --seeds 2
