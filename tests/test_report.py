@@ -135,8 +135,13 @@ def test_iiwa_scale_free_claim_is_judged_against_the_scripted_reach(tmp_path):
     runs = find_runs(tmp_path)
     assert table(runs, 100_000, None).scripted_reach.tolist() == pytest.approx([scripted] * 2)
     verdicts = findings(runs, 100_000).set_index("claim").verdict
-    assert verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "reproduced"
-    assert verdicts["3D: MLP near-optimal after 400-500k steps (scale-free)"] == "not reproduced"
+    assert (
+        verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "reproduced (1 seed)"
+    )
+    assert (
+        verdicts["3D: MLP near-optimal after 400-500k steps (scale-free)"]
+        == "not reproduced (1 seed)"
+    )
 
 
 def test_runs_of_another_env_setting_are_labelled_apart(tmp_path, capsys):

@@ -365,11 +365,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
             if r.env == "iiwa" and r.label == model and r.curve["step"].max() >= 500_000
         ]
         at = np.array([_mean_between(r.curve, 400_000, 500_000) for r in group])
-        verdict = (
-            "pending"
-            if not len(at)
-            else ("reproduced" if abs(at.mean() + 60) <= 15 else "not reproduced")
-        )
+        verdict = _band_verdict(at, abs(at.mean() + 60) <= 15 if len(at) else False)
         add(f"3D: {model.upper()} near -60 after 400-500k steps", describe(at),
             "mean at 400k-500k within 15 of -60", verdict)  # fmt: skip
         # The paper's "near-optimal" in its own scale: its caption calls -50 well-performing,
@@ -377,11 +373,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ratio = np.array(
             [a / r.reference for a, r in zip(at, group, strict=True) if r.reference < 0]
         )  # a cost ratio: only where the scripted reach's return is a cost (negative)
-        verdict = (
-            "pending"
-            if not len(ratio)
-            else ("reproduced" if ratio.mean() <= 1.25 else "not reproduced")
-        )
+        verdict = _band_verdict(ratio, ratio.mean() <= 1.25 if len(ratio) else False)
         add(
             f"3D: {model.upper()} near-optimal after 400-500k steps (scale-free)",
             f"{ratio.mean():.2f} ({len(ratio)} seeds; return / the scripted reach's)"
@@ -397,14 +389,18 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
             if r.env == "iiwa" and r.label == "cnn-gn" and r.finished
         ]
     )
-    verdict = (
-        "pending"
-        if not len(success)
-        else ("reproduced" if 0.75 <= success.mean() <= 0.95 else "not reproduced")
-    )
+    verdict = _band_verdict(success, 0.75 <= success.mean() <= 0.95 if len(success) else False)
     ours = f"{success.mean():.0%} ({len(success)} seeds)" if len(success) else "-"
     add("3D: CNN-GN reaches the target in ~85 % of episodes", ours, "within 75-95 %", verdict)
     return pd.DataFrame(rows)
+
+
+def _band_verdict(values: np.ndarray, inside: bool) -> str:
+    """A claim tested by a band: pending without runs; one seed is marked as such."""
+    if not len(values):
+        return "pending"
+    verdict = "reproduced" if inside else "not reproduced"
+    return verdict + (" (1 seed)" if len(values) == 1 else "")
 
 
 def mean_curve(group: list[Run]) -> pd.DataFrame:
