@@ -8,10 +8,12 @@ import signal
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
 
+import diagrams
 from diagrams.config import task_config
 from tests.helpers import TINY_ARGS, rows, tiny_config, train_process, trained_run
 from training.algorithm import DecayingLearningRate
@@ -21,6 +23,7 @@ from training.envs import make_vec_env
 from training.loop import train
 from training.run import RunFolder, atomic_path
 from training.train import main
+from training.vec_env import MultiEnvVecEnv
 
 
 def test_mlp_learns_on_planar_full_state(tmp_path):
@@ -194,6 +197,56 @@ def test_resume_continues_each_envs_target_sequence(tmp_path):
         np.testing.assert_allclose(env.get_attr("target"), expected)
     finally:
         env.close()
+
+
+class _FailsOnThirdStep(gym.Wrapper):
+    """Fault injection: the env raises on its third step (as a diverging solver might)."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.steps = 0
+
+    def step(self, action):
+        self.steps += 1
+        if self.steps == 3:
+            raise ValueError("boom: the env failed")
+        return super().step(action)
+
+
+def _failing_env():
+    return _FailsOnThirdStep(diagrams.ReachEnv("planar", camera=False))
+
+
+def _env():
+    return diagrams.ReachEnv("planar", camera=False)
+
+
+def test_an_env_error_in_a_worker_is_raised_and_every_worker_closes():
+    venv = MultiEnvVecEnv([_env, _env, _failing_env, _env], workers=2)
+    processes = list(venv._processes)
+    venv.reset()
+    actions = np.zeros((4, 2), dtype=np.float32)
+    venv.step(actions)
+    venv.step(actions)
+    with pytest.raises(RuntimeError, match="an env in worker 1 raised") as error:
+        venv.step(actions)
+    assert "ValueError: boom: the env failed" in str(error.value)
+    assert venv.get_attr("steps", [2]) == [3]  # the worker lives on after its env's error
+    started = time.monotonic()
+    venv.close()
+    assert time.monotonic() - started < 10 and not any(p.is_alive() for p in processes)
+
+
+def test_a_dead_worker_is_an_error_and_close_still_ends_the_others():
+    venv = MultiEnvVecEnv([_env, _env, _env, _env], workers=2)
+    processes = list(venv._processes)
+    venv.reset()
+    os.kill(processes[0].pid, signal.SIGKILL)
+    processes[0].join()
+    with pytest.raises(RuntimeError, match="env worker 0 died"):
+        venv.step(np.zeros((4, 2), dtype=np.float32))
+    venv.close()
+    assert not any(p.is_alive() for p in processes)
 
 
 def test_steps_that_are_not_whole_rollouts(tmp_path, capsys):

@@ -11,6 +11,7 @@ import itertools
 import multiprocessing as mp
 import os
 import signal
+import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -18,6 +19,15 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
+
+CLOSE_TIMEOUT = 30.0  # s: a worker closing its envs (and renderers) takes well under a second
+
+
+class WorkerError:
+    """An env's exception in a worker, sent back instead of the reply (the worker lives on)."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
 
 
 def _worker(remote, parent_remote, env_fns: CloudpickleWrapper) -> None:
@@ -33,25 +43,53 @@ def _worker(remote, parent_remote, env_fns: CloudpickleWrapper) -> None:
         except EOFError:  # the main process is gone (killed): nothing left to serve
             envs.close()
             return
-        if command == "step":
-            remote.send(envs.step(data))
-        elif command == "reset":
-            envs._seeds, envs._options = data
-            observations = envs.reset()
-            remote.send((observations, envs.reset_infos))
-        elif command == "get_attr":
-            remote.send(envs.get_attr(*data))
-        elif command == "set_attr":
-            remote.send(envs.set_attr(*data))
-        elif command == "env_method":
-            name, args, kwargs, indices = data
-            remote.send(envs.env_method(name, *args, indices=indices, **kwargs))
-        elif command == "env_is_wrapped":
-            remote.send(envs.env_is_wrapped(*data))
-        elif command == "close":
-            envs.close()
-            remote.close()
-            return
+        try:
+            if _serve(remote, envs, command, data):
+                return
+        except Exception:  # the env's error goes to the main process, which raises it
+            remote.send(WorkerError(traceback.format_exc()))
+
+
+def _serve(remote, envs: DummyVecEnv, command: str, data: Any) -> bool:
+    """Answer one command; True when it was ``close``."""
+    if command == "step":
+        remote.send(envs.step(data))
+    elif command == "reset":
+        envs._seeds, envs._options = data
+        observations = envs.reset()
+        remote.send((observations, envs.reset_infos))
+    elif command == "get_attr":
+        remote.send(envs.get_attr(*data))
+    elif command == "set_attr":
+        remote.send(envs.set_attr(*data))
+    elif command == "env_method":
+        name, args, kwargs, indices = data
+        remote.send(envs.env_method(name, *args, indices=indices, **kwargs))
+    elif command == "env_is_wrapped":
+        remote.send(envs.env_is_wrapped(*data))
+    elif command == "close":
+        envs.close()
+        remote.close()
+        return True
+    return False
+
+
+def _send(remote, worker: int, message: tuple) -> None:
+    try:
+        remote.send(message)
+    except (BrokenPipeError, ConnectionResetError, EOFError):
+        raise RuntimeError(f"env worker {worker} died (see its output above)") from None
+
+
+def _receive(remote, worker: int) -> Any:
+    """A worker's reply; its env's exception raised here, or its death as an error."""
+    try:
+        reply = remote.recv()
+    except EOFError:
+        raise RuntimeError(f"env worker {worker} died (see its output above)") from None
+    if isinstance(reply, WorkerError):
+        raise RuntimeError(f"an env in worker {worker} raised:\n{reply.text}")
+    return reply
 
 
 class MultiEnvVecEnv(VecEnv):
@@ -79,29 +117,29 @@ class MultiEnvVecEnv(VecEnv):
             work_remote.close()
             self._remotes.append(remote)
             self._processes.append(process)
-        self._remotes[0].send(("get_attr", ("observation_space", [0])))
-        observation_space = self._remotes[0].recv()[0]
-        self._remotes[0].send(("get_attr", ("action_space", [0])))
-        action_space = self._remotes[0].recv()[0]
+        _send(self._remotes[0], 0, ("get_attr", ("observation_space", [0])))
+        observation_space = _receive(self._remotes[0], 0)[0]
+        _send(self._remotes[0], 0, ("get_attr", ("action_space", [0])))
+        action_space = _receive(self._remotes[0], 0)[0]
         super().__init__(len(env_fns), observation_space, action_space)
         self._closed = False
 
-    def _by_worker(self, indices) -> list[tuple[Any, list[int]]]:
-        """(remote, local indices) for each worker holding some of ``indices``."""
+    def _by_worker(self, indices) -> list[tuple[Any, int, list[int]]]:
+        """(remote, worker, local indices) for each worker holding some of ``indices``."""
         chosen = self._get_indices(indices)
         groups = []
-        for remote, part in zip(self._remotes, self._slices, strict=True):
+        for worker, (remote, part) in enumerate(zip(self._remotes, self._slices, strict=True)):
             local = [i - part.start for i in chosen if part.start <= i < part.stop]
             if local:
-                groups.append((remote, local))
+                groups.append((remote, worker, local))
         return groups
 
     def step_async(self, actions: np.ndarray) -> None:
-        for remote, part in zip(self._remotes, self._slices, strict=True):
-            remote.send(("step", actions[part]))
+        for worker, (remote, part) in enumerate(zip(self._remotes, self._slices, strict=True)):
+            _send(remote, worker, ("step", actions[part]))
 
     def step_wait(self):
-        results = [remote.recv() for remote in self._remotes]
+        results = [_receive(remote, i) for i, remote in enumerate(self._remotes)]
         observations, rewards, dones, infos = zip(*results, strict=True)
         return (
             _concatenate(observations),
@@ -111,9 +149,9 @@ class MultiEnvVecEnv(VecEnv):
         )
 
     def reset(self):
-        for remote, part in zip(self._remotes, self._slices, strict=True):
-            remote.send(("reset", (self._seeds[part], self._options[part])))
-        results = [remote.recv() for remote in self._remotes]
+        for worker, (remote, part) in enumerate(zip(self._remotes, self._slices, strict=True)):
+            _send(remote, worker, ("reset", (self._seeds[part], self._options[part])))
+        results = [_receive(remote, i) for i, remote in enumerate(self._remotes)]
         observations, reset_infos = zip(*results, strict=True)
         self.reset_infos = [info for part in reset_infos for info in part]
         self._reset_seeds()
@@ -122,38 +160,48 @@ class MultiEnvVecEnv(VecEnv):
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         results = []
-        for remote, local in self._by_worker(indices):
-            remote.send(("get_attr", (attr_name, local)))
-            results += remote.recv()
+        for remote, worker, local in self._by_worker(indices):
+            _send(remote, worker, ("get_attr", (attr_name, local)))
+            results += _receive(remote, worker)
         return results
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        for remote, local in self._by_worker(indices):
-            remote.send(("set_attr", (attr_name, value, local)))
-            remote.recv()
+        for remote, worker, local in self._by_worker(indices):
+            _send(remote, worker, ("set_attr", (attr_name, value, local)))
+            _receive(remote, worker)
 
     def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
         results = []
-        for remote, local in self._by_worker(indices):
-            remote.send(("env_method", (method_name, args, kwargs, local)))
-            results += remote.recv()
+        for remote, worker, local in self._by_worker(indices):
+            _send(remote, worker, ("env_method", (method_name, args, kwargs, local)))
+            results += _receive(remote, worker)
         return results
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         results = []
-        for remote, local in self._by_worker(indices):
-            remote.send(("env_is_wrapped", (wrapper_class, local)))
-            results += remote.recv()
+        for remote, worker, local in self._by_worker(indices):
+            _send(remote, worker, ("env_is_wrapped", (wrapper_class, local)))
+            results += _receive(remote, worker)
         return results
 
     def close(self) -> None:
+        """Close every worker, also after one died or raised; one that does not exit within
+        ``CLOSE_TIMEOUT`` s is killed (the workers ignore SIGTERM)."""
         if self._closed:
             return
-        for remote in self._remotes:
-            remote.send(("close", None))
-        for process in self._processes:
-            process.join()
         self._closed = True
+        for remote in self._remotes:
+            try:
+                remote.send(("close", None))
+            except (BrokenPipeError, ConnectionResetError, EOFError, OSError):
+                pass  # a dead worker: nothing to close
+        for process in self._processes:
+            process.join(CLOSE_TIMEOUT)
+            if process.is_alive():
+                process.kill()
+                process.join()
+        for remote in self._remotes:
+            remote.close()
 
 
 def _concatenate(parts):
