@@ -17,7 +17,7 @@ import diagrams
 from diagrams.config import task_config
 from tests.helpers import TINY_ARGS, rows, tiny_config, train_process, trained_run
 from training.algorithm import DecayingLearningRate
-from training.checkpoints import latest_checkpoint
+from training.checkpoints import latest_checkpoint, restore_rng
 from training.config import TrainConfig, train_config
 from training.envs import make_vec_env
 from training.loop import train
@@ -321,6 +321,24 @@ def test_corrupt_latest_checkpoint_falls_back_and_says_so(tmp_path, capsys):
     RunFolder.rng_path(found).unlink()  # a missing RNG file is not passed over silently
     latest_checkpoint(run)
     assert "missing or corrupt RNG states" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key", ["numpy", "torch"])
+def test_out_of_range_rng_states_are_a_clear_error(tmp_path, key):
+    run = trained_run(tmp_path, checkpoint_every=256)
+    _, checkpoint = run.checkpoints()[0]
+    states = json.loads(RunFolder.rng_path(checkpoint).read_text())
+    if key == "numpy":
+        states["numpy"][1][0] = 2**70
+    else:
+        states["torch"][0] = 999
+    RunFolder.rng_path(checkpoint).write_text(json.dumps(states))
+    venv = make_vec_env(run.config, run.config.n_envs)
+    try:
+        with pytest.raises(ValueError, match="corrupt RNG states"):
+            restore_rng(run, checkpoint, venv)
+    finally:
+        venv.close()
 
 
 def test_eval_log_with_a_cut_off_or_empty_file(tmp_path, capsys):

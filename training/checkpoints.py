@@ -157,7 +157,8 @@ def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
             generator = np.random.Generator(np.random.PCG64())
             generator.bit_generator.state = state
             generators.append(generator)
-    except (ValueError, TypeError, KeyError) as error:
+    except (ValueError, TypeError, KeyError, OverflowError, RuntimeError) as error:
+        # RuntimeError: torch's "cannot be converted to type uint8 without overflow"
         raise ValueError(f"corrupt RNG states {run.rng_path(checkpoint).name}: {error}") from error
     if len(generators) != env.num_envs:
         raise ValueError(
