@@ -193,6 +193,14 @@ def test_other_runs_and_dotted_task_names_get_their_own_figures(tmp_path):
     ]  # fmt: skip
 
 
+def test_band_verdicts_on_two_seeds_carry_no_one_seed_mark(tmp_path):
+    steps = range(0, 600_001, 100_000)
+    for seed in (0, 1):
+        _write_run(tmp_path, "gn", seed, [(s, -62.0, 1.0) for s in steps], "iiwa", 600_000)
+    verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
+    assert verdicts["3D: GN near -60 after 400-500k steps"] == "reproduced"
+
+
 def test_no_cost_ratio_against_a_scripted_reach_that_is_not_a_cost(tmp_path):
     steps = range(0, 600_001, 100_000)
     _write_run(tmp_path, "gn", 0, [(s, -28.0, 1.0) for s in steps], "iiwa", 600_000)

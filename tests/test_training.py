@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import multiprocessing
 import os
 import shutil
 import signal
@@ -221,32 +222,49 @@ def _env():
     return diagrams.ReachEnv("planar", camera=False)
 
 
+def _no_env():
+    raise ValueError("no env today")
+
+
 def test_an_env_error_in_a_worker_is_raised_and_every_worker_closes():
-    venv = MultiEnvVecEnv([_env, _env, _failing_env, _env], workers=2)
+    venv = MultiEnvVecEnv([_failing_env, _env, _env, _env], workers=2)
     processes = list(venv._processes)
-    venv.reset()
-    actions = np.zeros((4, 2), dtype=np.float32)
-    venv.step(actions)
-    venv.step(actions)
-    with pytest.raises(RuntimeError, match="an env in worker 1 raised") as error:
+    try:
+        venv.reset()
+        actions = np.zeros((4, 2), dtype=np.float32)
         venv.step(actions)
-    assert "ValueError: boom: the env failed" in str(error.value)
-    assert venv.get_attr("steps", [2]) == [3]  # the worker lives on after its env's error
-    started = time.monotonic()
-    venv.close()
+        venv.step(actions)
+        with pytest.raises(RuntimeError, match="an env in worker 0 raised") as error:
+            venv.step(actions)
+        assert "ValueError: boom: the env failed" in str(error.value)
+        # Worker 1's reply was read too, so nothing is out of step; the venv is out of service.
+        with pytest.raises(RuntimeError, match="an env in worker 0 raised"):
+            venv.get_attr("steps", [3])
+    finally:
+        started = time.monotonic()
+        venv.close()
     assert time.monotonic() - started < 10 and not any(p.is_alive() for p in processes)
 
 
 def test_a_dead_worker_is_an_error_and_close_still_ends_the_others():
     venv = MultiEnvVecEnv([_env, _env, _env, _env], workers=2)
     processes = list(venv._processes)
-    venv.reset()
-    os.kill(processes[0].pid, signal.SIGKILL)
-    processes[0].join()
-    with pytest.raises(RuntimeError, match="env worker 0 died"):
-        venv.step(np.zeros((4, 2), dtype=np.float32))
-    venv.close()
+    try:
+        venv.reset()
+        os.kill(processes[0].pid, signal.SIGKILL)
+        processes[0].join()
+        with pytest.raises(RuntimeError, match="env worker 0 died"):
+            venv.step(np.zeros((4, 2), dtype=np.float32))
+    finally:
+        venv.close()
     assert not any(p.is_alive() for p in processes)
+
+
+def test_an_env_that_cannot_be_made_leaves_no_worker_behind():
+    before = set(multiprocessing.active_children())
+    with pytest.raises(RuntimeError, match="env worker 1 died"):
+        MultiEnvVecEnv([_env, _no_env], workers=2)
+    assert not [p for p in multiprocessing.active_children() if p not in before]
 
 
 def test_steps_that_are_not_whole_rollouts(tmp_path, capsys):
@@ -323,16 +341,20 @@ def test_corrupt_latest_checkpoint_falls_back_and_says_so(tmp_path, capsys):
     assert "missing or corrupt RNG states" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("key", ["numpy", "torch"])
-def test_out_of_range_rng_states_are_a_clear_error(tmp_path, key):
-    run = trained_run(tmp_path, checkpoint_every=256)
+@pytest.mark.parametrize("key", ["numpy", "torch", "torch-float"])
+def test_out_of_range_rng_states_are_skipped_and_a_clear_error(tmp_path, key, capsys):
+    run = trained_run(tmp_path, checkpoint_every=128, steps=512)
     _, checkpoint = run.checkpoints()[0]
     states = json.loads(RunFolder.rng_path(checkpoint).read_text())
     if key == "numpy":
         states["numpy"][1][0] = 2**70
-    else:
+    elif key == "torch":
         states["torch"][0] = 999
+    else:
+        states["torch"][0] = 3.7  # torch would truncate it to 3
     RunFolder.rng_path(checkpoint).write_text(json.dumps(states))
+    assert latest_checkpoint(run) == run.checkpoints()[1][1]  # the one before it
+    assert f"skipping checkpoint {checkpoint.name}: missing or corrupt" in capsys.readouterr().err
     venv = make_vec_env(run.config, run.config.n_envs)
     try:
         with pytest.raises(ValueError, match="corrupt RNG states"):

@@ -15,6 +15,7 @@ import re
 import sys
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -128,7 +129,17 @@ def read_rng(run: RunFolder, checkpoint: Path) -> dict:
     return states
 
 
+def _check_ints(values: Any, high: int, what: str) -> None:
+    if not isinstance(values, list) or not all(
+        type(v) is int and 0 <= v < high for v in values
+    ):  # type(v) is int: no bools, no floats truncated on the way in
+        raise ValueError(f"{what} must be a list of integers in [0, {high})")
+
+
 def _check_rng(states: dict) -> None:
+    _check_ints(states["python"][1], 2**32, "Python's RNG state")
+    _check_ints(states["numpy"][1], 2**32, "NumPy's RNG keys")
+    _check_ints(states["torch"], 256, "torch's RNG state")
     if not isinstance(states["envs"], list) or not all(
         isinstance(s, dict) and s.get("bit_generator") == "PCG64" for s in states["envs"]
     ):

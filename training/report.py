@@ -320,7 +320,8 @@ def _compare(a: np.ndarray, b: np.ndarray, claim: str) -> tuple[str, str]:
 
 def findings(runs: list[Run], window: int) -> pd.DataFrame:
     """Each claim of the paper's Section V (and its Table 1 cells) with our numbers and a
-    verdict: reproduced, not reproduced, inconclusive or pending."""
+    verdict: reproduced, not reproduced (a band's test on one seed adds "(1 seed)"),
+    inconclusive or pending."""
     rows = []
 
     def add(claim: str, ours: str, test: str, verdict: str) -> None:

@@ -7,10 +7,12 @@ same as the single-process DummyVecEnv path, env by env, for the same seeds.
 
 from __future__ import annotations
 
+import atexit
 import itertools
 import multiprocessing as mp
 import os
 import signal
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -68,28 +70,16 @@ def _serve(remote, envs: DummyVecEnv, command: str, data: Any) -> bool:
     elif command == "env_is_wrapped":
         remote.send(envs.env_is_wrapped(*data))
     elif command == "close":
-        envs.close()
-        remote.close()
+        try:
+            envs.close()
+        finally:  # the pipe closes and the worker ends even if an env's close raises
+            remote.close()
         return True
     return False
 
 
-def _send(remote, worker: int, message: tuple) -> None:
-    try:
-        remote.send(message)
-    except (BrokenPipeError, ConnectionResetError, EOFError):
-        raise RuntimeError(f"env worker {worker} died (see its output above)") from None
-
-
-def _receive(remote, worker: int) -> Any:
-    """A worker's reply; its env's exception raised here, or its death as an error."""
-    try:
-        reply = remote.recv()
-    except EOFError:
-        raise RuntimeError(f"env worker {worker} died (see its output above)") from None
-    if isinstance(reply, WorkerError):
-        raise RuntimeError(f"an env in worker {worker} raised:\n{reply.text}")
-    return reply
+# A worker that is gone: its pipe says so in one of these ways.
+_DEAD = (BrokenPipeError, ConnectionResetError, EOFError)
 
 
 class MultiEnvVecEnv(VecEnv):
@@ -106,40 +96,81 @@ class MultiEnvVecEnv(VecEnv):
         self._slices = [slice(a, b) for a, b in itertools.pairwise(bounds)]
         context = mp.get_context(start_method)
         self._remotes, self._processes = [], []
-        for part in self._slices:
-            remote, work_remote = context.Pipe()
-            process = context.Process(
-                target=_worker,
-                args=(work_remote, remote, CloudpickleWrapper(list(env_fns[part]))),
-                daemon=True,
-            )
-            process.start()
-            work_remote.close()
-            self._remotes.append(remote)
-            self._processes.append(process)
-        _send(self._remotes[0], 0, ("get_attr", ("observation_space", [0])))
-        observation_space = _receive(self._remotes[0], 0)[0]
-        _send(self._remotes[0], 0, ("get_attr", ("action_space", [0])))
-        action_space = _receive(self._remotes[0], 0)[0]
-        super().__init__(len(env_fns), observation_space, action_space)
         self._closed = False
+        self._broken: str | None = None  # why the workers are out of service, after an error
+        atexit.register(self.close)  # before multiprocessing's own exit handler waits on them
+        try:
+            for part in self._slices:
+                remote, work_remote = context.Pipe()
+                process = context.Process(
+                    target=_worker,
+                    args=(work_remote, remote, CloudpickleWrapper(list(env_fns[part]))),
+                    daemon=True,
+                )
+                process.start()
+                work_remote.close()
+                self._remotes.append(remote)
+                self._processes.append(process)
+            observation_space = self._ask({0: ("get_attr", ("observation_space", [0]))})[0][0]
+            action_space = self._ask({0: ("get_attr", ("action_space", [0]))})[0][0]
+            super().__init__(len(env_fns), observation_space, action_space)  # asks every env
+        except BaseException:
+            self.close()
+            raise
 
-    def _by_worker(self, indices) -> list[tuple[Any, int, list[int]]]:
-        """(remote, worker, local indices) for each worker holding some of ``indices``."""
+    def _send(self, messages: dict[int, tuple]) -> None:
+        """Send each worker its message; a dead worker puts the venv out of service (the
+        replies of those already sent to are read first, so no pipe is left out of step)."""
+        if self._broken:
+            raise RuntimeError(self._broken)
+        sent = []
+        for worker, message in messages.items():
+            try:
+                self._remotes[worker].send(message)
+            except _DEAD:
+                self._receive(sent, drain=True)
+                self._broken = f"env worker {worker} died (see its output above)"
+                raise RuntimeError(self._broken) from None
+            sent.append(worker)
+        self._pending = sent
+
+    def _receive(self, workers: list[int], drain: bool = False) -> list[Any]:
+        """Every worker's reply, all read before the first error (an env's exception, with its
+        traceback, or a dead worker) is raised; after one, the venv is out of service."""
+        replies, errors = [], []
+        for worker in workers:
+            try:
+                reply = self._remotes[worker].recv()
+            except _DEAD:
+                reply = None
+                errors.append(f"env worker {worker} died (see its output above)")
+            if isinstance(reply, WorkerError):
+                errors.append(f"an env in worker {worker} raised:\n{reply.text}")
+            replies.append(reply)
+        if errors and not drain:
+            self._broken = errors[0].splitlines()[0]
+            raise RuntimeError(errors[0])
+        return replies
+
+    def _ask(self, messages: dict[int, tuple]) -> list[Any]:
+        self._send(messages)
+        return self._receive(list(messages))
+
+    def _by_worker(self, indices) -> dict[int, list[int]]:
+        """The local indices in each worker holding some of ``indices``."""
         chosen = self._get_indices(indices)
-        groups = []
-        for worker, (remote, part) in enumerate(zip(self._remotes, self._slices, strict=True)):
+        groups = {}
+        for worker, part in enumerate(self._slices):
             local = [i - part.start for i in chosen if part.start <= i < part.stop]
             if local:
-                groups.append((remote, worker, local))
+                groups[worker] = local
         return groups
 
     def step_async(self, actions: np.ndarray) -> None:
-        for worker, (remote, part) in enumerate(zip(self._remotes, self._slices, strict=True)):
-            _send(remote, worker, ("step", actions[part]))
+        self._send({worker: ("step", actions[part]) for worker, part in enumerate(self._slices)})
 
     def step_wait(self):
-        results = [_receive(remote, i) for i, remote in enumerate(self._remotes)]
+        results = self._receive(self._pending)
         observations, rewards, dones, infos = zip(*results, strict=True)
         return (
             _concatenate(observations),
@@ -149,9 +180,12 @@ class MultiEnvVecEnv(VecEnv):
         )
 
     def reset(self):
-        for worker, (remote, part) in enumerate(zip(self._remotes, self._slices, strict=True)):
-            _send(remote, worker, ("reset", (self._seeds[part], self._options[part])))
-        results = [_receive(remote, i) for i, remote in enumerate(self._remotes)]
+        results = self._ask(
+            {
+                worker: ("reset", (self._seeds[part], self._options[part]))
+                for worker, part in enumerate(self._slices)
+            }
+        )
         observations, reset_infos = zip(*results, strict=True)
         self.reset_infos = [info for part in reset_infos for info in part]
         self._reset_seeds()
@@ -159,44 +193,43 @@ class MultiEnvVecEnv(VecEnv):
         return _concatenate(observations)
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        results = []
-        for remote, worker, local in self._by_worker(indices):
-            _send(remote, worker, ("get_attr", (attr_name, local)))
-            results += _receive(remote, worker)
-        return results
+        groups = self._by_worker(indices)
+        replies = self._ask({w: ("get_attr", (attr_name, local)) for w, local in groups.items()})
+        return [value for reply in replies for value in reply]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        for remote, worker, local in self._by_worker(indices):
-            _send(remote, worker, ("set_attr", (attr_name, value, local)))
-            _receive(remote, worker)
+        groups = self._by_worker(indices)
+        self._ask({w: ("set_attr", (attr_name, value, local)) for w, local in groups.items()})
 
     def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
-        results = []
-        for remote, worker, local in self._by_worker(indices):
-            _send(remote, worker, ("env_method", (method_name, args, kwargs, local)))
-            results += _receive(remote, worker)
-        return results
+        groups = self._by_worker(indices)
+        replies = self._ask(
+            {w: ("env_method", (method_name, args, kwargs, local)) for w, local in groups.items()}
+        )
+        return [value for reply in replies for value in reply]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        results = []
-        for remote, worker, local in self._by_worker(indices):
-            _send(remote, worker, ("env_is_wrapped", (wrapper_class, local)))
-            results += _receive(remote, worker)
-        return results
+        groups = self._by_worker(indices)
+        replies = self._ask(
+            {w: ("env_is_wrapped", (wrapper_class, local)) for w, local in groups.items()}
+        )
+        return [value for reply in replies for value in reply]
 
     def close(self) -> None:
-        """Close every worker, also after one died or raised; one that does not exit within
-        ``CLOSE_TIMEOUT`` s is killed (the workers ignore SIGTERM)."""
+        """Close every worker, also after one died or raised; those not gone within
+        ``CLOSE_TIMEOUT`` s in all are killed (the workers ignore SIGTERM). Runs at exit too."""
         if self._closed:
             return
         self._closed = True
+        atexit.unregister(self.close)
         for remote in self._remotes:
             try:
                 remote.send(("close", None))
-            except (BrokenPipeError, ConnectionResetError, EOFError, OSError):
+            except (*_DEAD, OSError):
                 pass  # a dead worker: nothing to close
+        deadline = time.monotonic() + CLOSE_TIMEOUT
         for process in self._processes:
-            process.join(CLOSE_TIMEOUT)
+            process.join(max(0.0, deadline - time.monotonic()))
             if process.is_alive():
                 process.kill()
                 process.join()
