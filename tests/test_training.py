@@ -13,16 +13,18 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 import diagrams
 from diagrams.config import task_config
 from tests.helpers import TINY_ARGS, rows, tiny_config, train_process, trained_run
 from training.algorithm import DecayingLearningRate
-from training.checkpoints import latest_checkpoint, restore_rng
+from training.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
 from training.config import TrainConfig, train_config
 from training.envs import make_vec_env
 from training.loop import train
-from training.run import RunFolder, atomic_path
+from training.run import SUBFOLDERS, RunFolder, atomic_path
 from training.train import main
 from training.vec_env import MultiEnvVecEnv
 
@@ -90,6 +92,35 @@ def test_resume_after_a_kill_continues_steps_and_curves(tmp_path, how):
     for step, lr in logged:
         t = (step - 1) // 256 * 256
         assert lr == pytest.approx(2.5e-4 * min(1.0, 1.25 - t / 4096), rel=1e-5), step
+
+
+class _SignalAt(BaseCallback):
+    """Sends this process SIGINT at step ``step`` (inside a rollout)."""
+
+    def __init__(self, step: int) -> None:
+        super().__init__()
+        self.step = step
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps == self.step:
+            os.kill(os.getpid(), signal.SIGINT)
+        return True
+
+
+def test_a_signals_checkpoint_is_that_of_its_rollouts_start(tmp_path):
+    """Regression: a cut rollout's checkpoint had the weights and step of the rollout's start
+    but the RNG states and monitor count of the signal's moment, so a resume skipped the cut
+    part's targets and kept its episodes."""
+    reference = trained_run(tmp_path / "reference", steps=1280, checkpoint_every=256)
+    run = RunFolder.create(tiny_config(steps=1280), tmp_path / "signalled")
+    # Rollouts of 4 envs x 64 steps; the 300-step episodes end at step 1,200, in the rollout
+    # that starts at 1,024: the signal comes 8 steps after them.
+    summary = train(run, callbacks=[_SignalAt(1208)])
+    assert summary["status"] == "interrupted" and summary["steps"] == 1024
+    signalled = read_rng(run, run.checkpoint_path(1024))
+    assert signalled == read_rng(reference, reference.checkpoint_path(1024))
+    ended = pd.read_csv(run.path / "monitor" / "0.monitor.csv", skiprows=1)
+    assert signalled["monitor"]["episodes"] < len(ended)  # the cut part's episodes: not kept
 
 
 def test_sigterm_to_the_process_group_checkpoints(tmp_path):
@@ -181,7 +212,7 @@ def test_resume_continues_each_envs_target_sequence(tmp_path):
     """Regression: building the model seeded the envs, so the first reset after a resume drew
     the targets of step 0 again instead of continuing from the restored RNG states."""
     from diagrams.task import sample_target
-    from training.checkpoints import load_model, read_rng, restore_rng
+    from training.checkpoints import load_model
 
     run = trained_run(tmp_path)
     checkpoint = latest_checkpoint(run)
@@ -320,6 +351,35 @@ def test_a_pickle_in_a_run_folder_executes_nothing(tmp_path, capsys):
     assert not marker.exists()
 
 
+def test_a_best_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
+    """Regression: best_model.zip saved after the checkpoint that a resume continues from
+    stayed, with no row of eval.csv for its weights, until a later evaluation beat the rest."""
+    run = trained_run(tmp_path, steps=1024, checkpoint_every=256)
+    last = run.checkpoint_path(1024)
+    shutil.copy(last, run.best_model)  # a best from the steps the resume discards
+    last.unlink()
+    RunFolder.rng_path(last).unlink()
+    train(run, resume=True, steps=768)  # from the checkpoint at 768: finished there
+    assert not run.best_model.exists()
+    assert "best_model.zip (from step 1,024) removed" in capsys.readouterr().out
+    train(run, resume=True, steps=1024)  # the next evaluation writes a new best model
+    assert model_step(run.best_model) == 1024
+
+
+@pytest.mark.parametrize("name", SUBFOLDERS)
+def test_a_symlinked_subfolder_is_refused_and_nothing_written_through_it(tmp_path, name, capsys):
+    run = trained_run(tmp_path / "runs")
+    elsewhere = tmp_path / "elsewhere"
+    shutil.copytree(run.path / name, elsewhere)
+    (elsewhere / ".kept.tmp").write_text("someone else's file")
+    shutil.rmtree(run.path / name)
+    (run.path / name).symlink_to(elsewhere)
+    before = sorted(p.name for p in elsewhere.iterdir())
+    assert main(["--resume", str(run.path), "--steps", "512"]) == 2
+    assert f"{run.path / name} is a symbolic link" in capsys.readouterr().err
+    assert sorted(p.name for p in elsewhere.iterdir()) == before
+
+
 def test_a_second_process_on_a_locked_run_folder_refuses(tmp_path, capsys):
     run = trained_run(tmp_path)
     with run.lock():
@@ -341,7 +401,7 @@ def test_corrupt_latest_checkpoint_falls_back_and_says_so(tmp_path, capsys):
     assert "missing or corrupt RNG states" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("key", ["numpy", "torch", "torch-float"])
+@pytest.mark.parametrize("key", ["numpy", "torch", "torch-float", "cuda"])
 def test_out_of_range_rng_states_are_skipped_and_a_clear_error(tmp_path, key, capsys):
     run = trained_run(tmp_path, checkpoint_every=128, steps=512)
     _, checkpoint = run.checkpoints()[0]
@@ -350,6 +410,8 @@ def test_out_of_range_rng_states_are_skipped_and_a_clear_error(tmp_path, key, ca
         states["numpy"][1][0] = 2**70
     elif key == "torch":
         states["torch"][0] = 999
+    elif key == "cuda":
+        states["cuda"] = [[300, 1, 2]]  # a GPU generator's bytes, one out of range
     else:
         states["torch"][0] = 3.7  # torch would truncate it to 3
     RunFolder.rng_path(checkpoint).write_text(json.dumps(states))
@@ -361,6 +423,14 @@ def test_out_of_range_rng_states_are_skipped_and_a_clear_error(tmp_path, key, ca
             restore_rng(run, checkpoint, venv)
     finally:
         venv.close()
+
+
+@pytest.mark.skipif(not th.cuda.is_available(), reason="needs a GPU")
+def test_an_image_model_trains_and_resumes_on_the_gpu(tmp_path):
+    """Regression: with device=cuda the encoder was fitted on the rollout's CPU tensors."""
+    run = trained_run(tmp_path, model="cnn-gn", steps=512, checkpoint_every=256, device="cuda")
+    assert read_rng(run, run.checkpoint_path(512))["cuda"]  # the GPU's generator is saved
+    assert main(["--resume", str(run.path), "--steps", "768"]) == 0
 
 
 def test_eval_log_with_a_cut_off_or_empty_file(tmp_path, capsys):

@@ -89,7 +89,8 @@ class EncoderPPO(PPO):
                 super().train()
                 return
             frames, targets = self.rollout_buffer.frames_and_targets()
-            self.rollout_buffer.use_features(self.policy.image_features(frames.to(self.device)))
+            frames, targets = frames.to(self.device), targets.to(self.device)
+            self.rollout_buffer.use_features(self.policy.image_features(frames))
             super().train()
             self._train_encoder(frames, targets)
 

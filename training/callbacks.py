@@ -12,7 +12,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
-from training.checkpoints import save_checkpoint, save_model
+from training.checkpoints import rng_states, save_checkpoint, save_model
 from training.console import say
 from training.run import RunFolder
 
@@ -43,7 +43,9 @@ class Evaluation(BaseCallback):
         self.rows = self.run.eval_rows(up_to=self.num_timesteps)
         if len(self.rows) < len(self.run.eval_rows()):
             self.run.write_eval_rows(self.rows)
-        self.best = max((r["mean_return"] for r in self.rows), default=-np.inf)
+        # ``best``: the return of best_model.zip's weights (gone if a resume discarded them).
+        kept = max((r["mean_return"] for r in self.rows), default=-np.inf)
+        self.best = kept if self.run.best_model.exists() else -np.inf
         if self.num_timesteps > self.done_at and self.num_timesteps % self.every == 0:
             self.evaluate()
 
@@ -116,19 +118,22 @@ class StopOnSignal(BaseCallback):
     The first signal says so at once; a second one ends the process at once (the last
     checkpoint is kept). ``rollout_start`` is the step count at the start of the current
     rollout: the model's weights are those of that moment, as updates come only at a rollout's
-    end.
+    end. ``rollout_start_rng`` holds the RNG states and monitor count of that moment too, so
+    that a checkpoint of a cut rollout is the one a checkpoint at its start would have been
+    (the cut part's targets are drawn again, its episodes are not kept).
     """
 
-    def __init__(self, last_checkpoint: int = 0) -> None:
+    def __init__(self) -> None:
         super().__init__()
         self.received: int | None = None
         self.cut = False  # whether the signal stopped training inside a rollout
         self.rollout_start = 0
-        self.last_checkpoint = last_checkpoint
+        self.rollout_start_rng: dict | None = None
         self._previous: dict = {}
 
     def _on_rollout_start(self) -> None:
         self.rollout_start = self.num_timesteps
+        self.rollout_start_rng = rng_states(self.training_env)
 
     def _handle(self, signum, _frame) -> None:
         name = signal.Signals(signum).name

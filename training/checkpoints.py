@@ -37,24 +37,47 @@ def save_model(model: EncoderPPO, path: Path) -> None:
         model.save(tmp)
 
 
-def save_checkpoint(model: EncoderPPO, env: VecEnv, run: RunFolder) -> Path:
-    """RNG states, then the model zip: a checkpoint counts once its zip exists."""
+def save_checkpoint(
+    model: EncoderPPO, env: VecEnv, run: RunFolder, states: dict | None = None
+) -> Path:
+    """RNG states (``states``: taken earlier by ``rng_states``; default: now), then the model
+    zip: a checkpoint counts once its zip exists."""
     path = run.checkpoint_path(model.num_timesteps)
     with atomic_path(run.rng_path(path)) as tmp:
-        tmp.write_text(json.dumps(_rng_states(env)))
+        tmp.write_text(json.dumps(states or rng_states(env)))
     save_model(model, path)
     return path
 
 
-def _read_zip(path: Path) -> tuple[dict, dict]:
-    """(plain data, tensors) of an SB3 zip, unpickling nothing; ValueError if corrupt."""
+def _read_data(path: Path) -> dict:
+    """The plain JSON ``data`` of an SB3 zip; ValueError if it does not read."""
     try:
         with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data").decode())
+            return json.loads(archive.read("data").decode())
+    except Exception as error:  # zipfile and json each raise their own
+        raise ValueError(f"corrupt model file {path}: {type(error).__name__}: {error}") from error
+
+
+def _read_zip(path: Path) -> tuple[dict, dict]:
+    """(plain data, tensors) of an SB3 zip, unpickling nothing; ValueError if corrupt."""
+    data = _read_data(path)
+    try:
         _, params, _ = load_from_zip_file(path, load_data=False, device="cpu")
-    except Exception as error:  # zipfile, json and torch each raise their own
+    except Exception as error:  # zipfile and torch each raise their own
         raise ValueError(f"corrupt model file {path}: {type(error).__name__}: {error}") from error
     return data, params
+
+
+def _step_of(path: Path, data: dict) -> int:
+    step = data.get("num_timesteps")
+    if not isinstance(step, int):
+        raise ValueError(f"corrupt model file {path}: num_timesteps is {step!r}")
+    return step
+
+
+def model_step(path: Path) -> int:
+    """The step count a model zip was saved at (its JSON data only: nothing unpickled)."""
+    return _step_of(path, _read_data(path))
 
 
 def _check_variant(path: Path, data: dict, config: TrainConfig) -> None:
@@ -79,10 +102,7 @@ def load_policy(
     kwargs = config.policy_kwargs(graph)
     policy = ReachPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
     _load_state(policy, params.get("policy", {}), path, "policy")
-    step = data.get("num_timesteps")
-    if not isinstance(step, int):
-        raise ValueError(f"corrupt model file {path}: num_timesteps is {step!r}")
-    return policy.eval(), step
+    return policy.eval(), _step_of(path, data)
 
 
 def load_model(path: Path, config: TrainConfig, env: VecEnv) -> EncoderPPO:
@@ -140,6 +160,11 @@ def _check_rng(states: dict) -> None:
     _check_ints(states["python"][1], 2**32, "Python's RNG state")
     _check_ints(states["numpy"][1], 2**32, "NumPy's RNG keys")
     _check_ints(states["torch"], 256, "torch's RNG state")
+    cuda = states.get("cuda", [])
+    if not isinstance(cuda, list):
+        raise ValueError("the GPUs' RNG states must be a list")
+    for state in cuda:
+        _check_ints(state, 256, "a GPU's RNG state")
     if not isinstance(states["envs"], list) or not all(
         isinstance(s, dict) and s.get("bit_generator") == "PCG64" for s in states["envs"]
     ):
@@ -163,6 +188,10 @@ def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
         name, keys, pos, has_gauss, cached = states["numpy"]
         np.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss, cached))  # noqa: NPY002
         th.set_rng_state(th.tensor(states["torch"], dtype=th.uint8))
+        # Absent in older checkpoints; ignored on a machine without as many GPUs.
+        cuda = states.get("cuda", [])
+        if cuda and th.cuda.is_available() and len(cuda) == th.cuda.device_count():
+            th.cuda.set_rng_state_all([th.tensor(g, dtype=th.uint8) for g in cuda])
         generators = []
         for state in states["envs"]:
             generator = np.random.Generator(np.random.PCG64())
@@ -185,7 +214,7 @@ def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
     venv._reset_seeds()
 
 
-def _rng_states(env: VecEnv) -> dict:
+def rng_states(env: VecEnv) -> dict:
     """The RNG states, and how many episodes the session's monitor CSV holds by now."""
     version, internal, gauss = random.getstate()
     name, keys, pos, has_gauss, cached = np.random.get_state()  # noqa: NPY002
@@ -193,6 +222,10 @@ def _rng_states(env: VecEnv) -> dict:
         "python": [version, list(internal), gauss],
         "numpy": [name, keys.tolist(), int(pos), int(has_gauss), float(cached)],
         "torch": th.get_rng_state().tolist(),
+        # Each GPU's generator, once a model on the GPU has used it (it samples the actions).
+        "cuda": [g.tolist() for g in th.cuda.get_rng_state_all()]
+        if th.cuda.is_initialized()
+        else [],
         "envs": [g.bit_generator.state for g in env.get_attr("np_random")],
     }
     writer = getattr(env, "results_writer", None)  # a VecMonitor writing a CSV

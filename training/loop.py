@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -21,6 +23,7 @@ from training.callbacks import Checkpoints, Evaluation, Progress, StopOnSignal
 from training.checkpoints import (
     latest_checkpoint,
     load_model,
+    model_step,
     read_rng,
     restore_rng,
     save_checkpoint,
@@ -36,20 +39,26 @@ def planned_steps(steps: int, rollout: int) -> int:
     return math.ceil(steps / rollout) * rollout
 
 
-def train(run: RunFolder, resume: bool = False, steps: int | None = None) -> dict:
+def train(
+    run: RunFolder,
+    resume: bool = False,
+    steps: int | None = None,
+    callbacks: Sequence[BaseCallback] = (),
+) -> dict:
     """Run (or continue) training in ``run``, holding its lock; return the summary.
 
     ``steps``: a new budget for a resumed run (train on to it), set under the lock.
+    ``callbacks``: more SB3 callbacks, called after ours (evaluation, checkpoints, signals).
     """
     with run.lock():
         if steps is not None and steps != run.config.steps:
             say(f"budget: {run.config.steps:,} -> {steps:,} steps")
             run.set_config(run.config.replace(steps=steps))
             run.final_model.unlink(missing_ok=True)  # not finished at the new budget
-        return _train(run, resume)
+        return _train(run, resume, callbacks)
 
 
-def _train(run: RunFolder, resume: bool) -> dict:
+def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
     config = run.config
     say(
         f"run {run.path}: {config.task.name} {config.model}, preset {config.preset}, "
@@ -71,6 +80,7 @@ def _train(run: RunFolder, resume: bool) -> dict:
             _drop_rolled_back_episodes(
                 run, checkpoint, keep=Path(env.results_writer.file_handler.name)
             )
+            _drop_discarded_best(run, model.num_timesteps)
         else:
             model = build_model(config, env)
         total = planned_steps(config.steps, config.rollout)
@@ -86,7 +96,7 @@ def _train(run: RunFolder, resume: bool) -> dict:
             return {"run": str(run.path), "steps": model.num_timesteps, "status": "finished"}
         evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run)
         callbacks = [stop, evaluation, Checkpoints(config.checkpoint_every, run)]
-        callbacks.append(Progress(total, evaluation))
+        callbacks += [Progress(total, evaluation), *extra]
         if model.num_timesteps % config.eval_every == 0:
             say(f"evaluating {config.eval_episodes} episodes at step {model.num_timesteps:,}")
         start, start_steps = time.monotonic(), model.num_timesteps
@@ -101,11 +111,11 @@ def _train(run: RunFolder, resume: bool) -> dict:
         except BaseException:
             if stop.cut:  # a signal stopped a rollout: its start's weights are whole
                 model.num_timesteps = stop.rollout_start
-                save_checkpoint(model, env, run)
+                save_checkpoint(model, env, run, stop.rollout_start_rng)
             raise  # (an error inside an update leaves weights that no checkpoint should hold)
-        if stop.cut:  # the weights are those of the cut rollout's start
+        if stop.cut:  # the weights (and RNG states) are those of the cut rollout's start
             model.num_timesteps = stop.rollout_start
-        save_checkpoint(model, env, run)
+        save_checkpoint(model, env, run, stop.rollout_start_rng if stop.cut else None)
         elapsed = time.monotonic() - start
         status = "interrupted" if stop.cut else "finished"
         if status == "finished":
@@ -129,6 +139,22 @@ def _train(run: RunFolder, resume: bool) -> dict:
         env.close()
         if eval_env is not None:
             eval_env.close()
+
+
+def _drop_discarded_best(run: RunFolder, step: int) -> None:
+    """Remove best_model.zip if its weights came after ``step``, the checkpoint resumed from
+    (eval.csv no longer has their row), or if it does not read. The next evaluation writes a
+    new one."""
+    if not run.best_model.exists():
+        return
+    try:
+        saved = model_step(run.best_model)
+    except ValueError:
+        saved = None
+    if saved is None or saved > step:
+        run.best_model.unlink()
+        what = "unreadable" if saved is None else f"from step {saved:,}"
+        say(f"best_model.zip ({what}) removed: the resumed run is at step {step:,}")
 
 
 def _drop_rolled_back_episodes(run: RunFolder, checkpoint, keep: Path) -> None:

@@ -31,6 +31,9 @@ from training.config import TrainConfig
 CONFIG = "config.json"
 EVAL_FIELDS = ("step", "mean_return", "std_return", "mean_length", "success_rate")
 _STEP = re.compile(r"^step_(\d+)\.zip$")
+# The subfolders a run writes into: never through a symbolic link (a shared folder's link
+# could point anywhere).
+SUBFOLDERS = ("checkpoints", "monitor", "tb")
 
 
 class RunLocked(RuntimeError):
@@ -97,6 +100,7 @@ class RunFolder:
 
         The lock is an flock, which the kernel drops when its process dies: a killed run leaves
         no stale lock. Temporary files of a killed write are removed once the lock is held.
+        A subfolder that is a symbolic link is a ValueError (nothing is written or removed).
         """
         lock = FileLock(self.path / ".lock", blocking=False)
         try:
@@ -107,6 +111,12 @@ class RunFolder:
                 "wait for it to finish or stop it first"
             ) from None
         try:
+            for name in SUBFOLDERS:
+                if (self.path / name).is_symlink():
+                    raise ValueError(
+                        f"{self.path / name} is a symbolic link: refusing to write through it "
+                        "(make it a plain folder)"
+                    )
             for tmp in self.path.rglob(".*.tmp*"):
                 tmp.unlink(missing_ok=True)
             yield
