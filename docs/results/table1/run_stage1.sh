@@ -1,17 +1,37 @@
 #!/usr/bin/env bash
 # Table 1, stage 1 (issue 8): the state-based cells (gn, mlp x planar, iiwa x 5 seeds), one
 # CNN-GN pilot per task, and the paper-preset GN runs (2 seeds a task), all at 1M steps.
-# Two trials at a time, one Ray CPU each: with one update thread apiece, two trials run at about
-# 0.9x of one alone (BENCHMARKS.md, contention), so the pair gets nearly twice the work done.
-# Run from a frozen checkout with its own venv; rerunning skips finished trials and resumes
-# interrupted ones from their checkpoints. Usage: run_stage1.sh OUT_DIR
-set -euo pipefail
+# Two lanes on one Ray head of 2 CPUs, one trial per lane at a time, one CPU each (with one
+# update thread apiece, two trials run at about 0.9x of one alone: BENCHMARKS.md, contention):
+#   lane A: the CNN-GN pilots (iiwa first), then the paper-preset GN runs;
+#   lane B: the state cells' seeds, seed by seed.
+# Each command names exactly one unfinished trial (--seeds N runs seeds 0..N-1 and skips the
+# finished ones), so the lanes never share a trial. Run from a frozen checkout with its own
+# venv; rerunning skips finished trials and resumes interrupted ones from their checkpoints.
+# Usage: PYTHON=VENV/bin/python run_stage1.sh OUT_DIR
+set -uo pipefail
 out=${1:?usage: run_stage1.sh OUT_DIR}
 py=${PYTHON:-.venv/bin/python}
-grid() {
-  "$py" -m training.experiment --steps 1000000 --cpus-per-trial 1 --out "$out" "$@" \
-    || echo "FAILED: $*"
+"$(dirname "$py")/ray" start --head --num-cpus 2 --include-dashboard false --disable-usage-stats
+one() {
+  "$py" -m training.experiment --address auto --steps 1000000 --cpus-per-trial 1 --out "$out" \
+    --preset "$1" --env "$2" --models "$3" --seeds "$4" || echo "FAILED: $*"
 }
-grid --grid table1-state --seeds 5    # the state cells' seeds (seed 0 of each first)
-grid --grid cnn-gn-pilots --seeds 1   # iiwa and planar, side by side
-grid --grid ppo-presets --seeds 2
+lane_a() {
+  one table1 iiwa cnn-gn 1
+  one table1 planar cnn-gn 1
+  for env in planar iiwa; do for n in 1 2; do one paper "$env" gn "$n"; done; done
+}
+lane_b() {
+  for n in 3 4 5; do  # n = 3: seed 2 (seeds 0-1, and planar's seed 2, finished before)
+    for cell in "planar gn" "planar mlp" "iiwa mlp" "iiwa gn"; do
+      read -r env model <<< "$cell"
+      one table1 "$env" "$model" "$n"
+    done
+  done
+}
+lane_a &
+sleep 60  # lane A's trial takes its CPU first
+lane_b &
+wait
+echo "stage 1: both lanes done"
