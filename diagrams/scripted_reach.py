@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import tomllib
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -71,6 +72,20 @@ class ScriptedReach:
         return result.GetSolution(variables)[self._joints]
 
 
+def scripted_episode(
+    env: ReachEnv, policy: Callable[[dict], np.ndarray], seed: int
+) -> Iterator[tuple[dict, float, dict]]:
+    """(observation, reward, info) of the reset (reward 0), then of each step of ``policy``
+    until the episode ends."""
+    observation, info = env.reset(seed=seed)
+    yield observation, 0.0, info
+    done = False
+    while not done:
+        observation, reward, terminated, truncated, info = env.step(policy(info))
+        done = terminated or truncated
+        yield observation, float(reward), info
+
+
 @dataclass(frozen=True)
 class ReferenceScore:
     """A scripted reach's score over ``episodes`` episodes of a task."""
@@ -91,14 +106,10 @@ def reference_score(
     returns, lengths, successes = [], [], []
     try:
         for episode in range(episodes):
-            _, info = env.reset(seed=seed + episode)
-            total, steps, done = 0.0, 0, False
-            while not done:
-                _, reward, terminated, truncated, info = env.step(policy(info))
-                total, steps, done = total + reward, steps + 1, terminated or truncated
-            returns.append(total)
-            lengths.append(steps)
-            successes.append(bool(info["is_success"]))
+            steps = list(scripted_episode(env, policy, seed + episode))[1:]
+            returns.append(sum(reward for _, reward, _ in steps))
+            lengths.append(len(steps))
+            successes.append(bool(steps[-1][2]["is_success"]))
     finally:
         env.close()
     return ReferenceScore(
@@ -115,16 +126,12 @@ def image_statistics(config: TaskConfig, episodes: int = 20, seed: int = 0) -> t
     competent policy passes through, for the task camera's ``pixel_mean`` and ``pixel_std``."""
     env = ReachEnv(config=config, camera=True)
     policy = ScriptedReach(env)
-    frames = []
     try:
-        for episode in range(episodes):
-            observation, info = env.reset(seed=seed + episode)
-            frames.append(observation["image"])
-            done = False
-            while not done:
-                observation, _, terminated, truncated, info = env.step(policy(info))
-                frames.append(observation["image"])
-                done = terminated or truncated
+        frames = [
+            observation["image"]
+            for episode in range(episodes)
+            for observation, _, _ in scripted_episode(env, policy, seed + episode)
+        ]
     finally:
         env.close()
     grey = np.stack(frames).astype(np.float64) / 255.0

@@ -62,7 +62,7 @@ def test_the_encoder_sees_the_tasks_frames_normalised(task):
 
     from diagrams.config import task_config
     from diagrams.env import ReachEnv
-    from diagrams.scripted_reach import ScriptedReach
+    from diagrams.scripted_reach import ScriptedReach, scripted_episode
     from models import ReachPolicy
     from training.config import train_config
 
@@ -73,14 +73,11 @@ def test_the_encoder_sees_the_tasks_frames_normalised(task):
         **config.policy_kwargs(env.kinematic_graph),
     )  # fmt: skip
     scripted = ScriptedReach(env)
-    frames = []
-    for seed in (100, 101, 102):  # not the seeds the statistics were measured on
-        observation, info = env.reset(seed=seed)
-        done = False
-        while not done:
-            frames.append(observation["image"])
-            observation, _, terminated, truncated, info = env.step(scripted(info))
-            done = terminated or truncated
+    frames = [  # seeds 100-102: not those the statistics were measured on
+        observation["image"]
+        for seed in (100, 101, 102)
+        for observation, _, _ in scripted_episode(env, scripted, seed)
+    ]
     images = th.as_tensor(np.stack(frames))
     encoder = policy.encoder
     x = (images.float() / 255.0 - encoder.pixel_mean) / encoder.pixel_std

@@ -192,28 +192,24 @@ class MultiEnvVecEnv(VecEnv):
         self._reset_options()
         return _concatenate(observations)
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+    def _ask_envs(self, command: str, indices, *args) -> list[Any]:
+        """``command`` to the workers of the envs at ``indices``; one reply per env, in order."""
         groups = self._by_worker(indices)
-        replies = self._ask({w: ("get_attr", (attr_name, local)) for w, local in groups.items()})
+        replies = self._ask({w: (command, (*args, local)) for w, local in groups.items()})
         return [value for reply in replies for value in reply]
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return self._ask_envs("get_attr", indices, attr_name)
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         groups = self._by_worker(indices)
         self._ask({w: ("set_attr", (attr_name, value, local)) for w, local in groups.items()})
 
     def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
-        groups = self._by_worker(indices)
-        replies = self._ask(
-            {w: ("env_method", (method_name, args, kwargs, local)) for w, local in groups.items()}
-        )
-        return [value for reply in replies for value in reply]
+        return self._ask_envs("env_method", indices, method_name, args, kwargs)
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        groups = self._by_worker(indices)
-        replies = self._ask(
-            {w: ("env_is_wrapped", (wrapper_class, local)) for w, local in groups.items()}
-        )
-        return [value for reply in replies for value in reply]
+        return self._ask_envs("env_is_wrapped", indices, wrapper_class)
 
     def close(self) -> None:
         """Close every worker, also after one died or raised; those not gone within
