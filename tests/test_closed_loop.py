@@ -157,3 +157,11 @@ def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
     (trained_run / "final_model.zip").unlink()
     assert main([str(trained_run), "--model", "final"]) == 2
     assert "has no final model" in capsys.readouterr().err
+    step = RunFolder(trained_run).checkpoints()[-1][0]  # the oldest checkpoint, by its step
+    assert main([str(trained_run), "--model", str(step), "--episodes", "1"]) == 0
+    assert f"step_{step:09d}.zip (step {step:,})" in capsys.readouterr().out
+    assert main([str(trained_run), "--model", "7"]) == 2
+    assert f"no checkpoint at step 7 (checkpoints: {step:,}" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([str(trained_run), "--model", "newest"])
+    assert "expected best, final, latest or a step" in capsys.readouterr().err

@@ -1,7 +1,7 @@
 """Evaluate a trained policy in closed loop in Drake; export trajectories, video, Meshcat.
 
     python -m training.evaluate RUN_DIR --episodes 100 [--export [traj.parquet]]
-        [--video [out.mp4]] [--meshcat] [--model best|final|latest] [--seed 0]
+        [--video [out.mp4]] [--meshcat] [--model best|final|latest|STEP] [--seed 0]
 
 A bare --export or --video, or a bare file name, writes into the run folder.
 
@@ -44,12 +44,27 @@ class DeterministicPolicy:
 
 
 def model_path(run, which: str) -> Path:
+    """The model zip ``which`` names: best, final, latest (checkpoint) or a checkpoint's step."""
     from training.checkpoints import latest_checkpoint
 
+    if which.isdigit():
+        path = run.checkpoint_path(int(which))
+        if not path.exists():
+            steps = ", ".join(f"{step:,}" for step, _ in sorted(run.checkpoints())) or "none"
+            raise FileNotFoundError(
+                f"{run.path} has no checkpoint at step {int(which):,} (checkpoints: {steps})"
+            )
+        return path
     path = latest_checkpoint(run) if which == "latest" else run.path / MODEL_FILES[which]
     if path is None or not path.exists():
         raise FileNotFoundError(f"{run.path} has no {which} model")
     return path
+
+
+def _model_choice(text: str) -> str:
+    if text in ("best", "final", "latest") or text.isdigit():
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: expected best, final, latest or a step")
 
 
 def video_frame(colour: np.ndarray, grey: np.ndarray | None) -> np.ndarray:
@@ -209,7 +224,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--model", choices=("best", "final", "latest"), default="best")
+    parser.add_argument(
+        "--model", type=_model_choice, default="best",
+        help="best, final, latest (checkpoint) or the step of a checkpoint, e.g. 450560",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0, help="seeds the episodes' targets")
     parser.add_argument(
         "--export", type=Path, nargs="?", const=Path("trajectories.parquet"),
