@@ -94,33 +94,37 @@ def test_resume_after_a_kill_continues_steps_and_curves(tmp_path, how):
         assert lr == pytest.approx(2.5e-4 * min(1.0, 1.25 - t / 4096), rel=1e-5), step
 
 
-class _SignalAt(BaseCallback):
-    """Sends this process SIGINT at step ``step`` (inside a rollout)."""
+class _StopAt(BaseCallback):
+    """At step ``step`` (inside a rollout): sends this process SIGINT, or stops training."""
 
-    def __init__(self, step: int) -> None:
+    def __init__(self, step: int, how: str) -> None:
         super().__init__()
-        self.step = step
+        self.step, self.how = step, how
 
     def _on_step(self) -> bool:
-        if self.num_timesteps == self.step:
+        if self.num_timesteps != self.step:
+            return True
+        if self.how == "signal":
             os.kill(os.getpid(), signal.SIGINT)
-        return True
+        return self.how == "signal"
 
 
-def test_a_signals_checkpoint_is_that_of_its_rollouts_start(tmp_path):
+@pytest.mark.parametrize(("how", "status"), [("signal", "interrupted"), ("callback", "stopped")])
+def test_a_cut_rollouts_checkpoint_is_that_of_its_start(tmp_path, how, status):
     """Regression: a cut rollout's checkpoint had the weights and step of the rollout's start
     but the RNG states and monitor count of the signal's moment, so a resume skipped the cut
-    part's targets and kept its episodes."""
+    part's targets and kept its episodes; a callback's stop went unnoticed ("finished")."""
     reference = trained_run(tmp_path / "reference", steps=1280, checkpoint_every=256)
-    run = RunFolder.create(tiny_config(steps=1280), tmp_path / "signalled")
+    run = RunFolder.create(tiny_config(steps=1280), tmp_path / "cut")
     # Rollouts of 4 envs x 64 steps; the 300-step episodes end at step 1,200, in the rollout
-    # that starts at 1,024: the signal comes 8 steps after them.
-    summary = train(run, callbacks=[_SignalAt(1208)])
-    assert summary["status"] == "interrupted" and summary["steps"] == 1024
-    signalled = read_rng(run, run.checkpoint_path(1024))
-    assert signalled == read_rng(reference, reference.checkpoint_path(1024))
+    # that starts at 1,024: the cut comes 8 steps after them.
+    summary = train(run, callbacks=[_StopAt(1208, how)])
+    assert summary["status"] == status and summary["steps"] == 1024
+    assert not run.finished
+    cut = read_rng(run, run.checkpoint_path(1024))
+    assert cut == read_rng(reference, reference.checkpoint_path(1024))
     ended = pd.read_csv(run.path / "monitor" / "0.monitor.csv", skiprows=1)
-    assert signalled["monitor"]["episodes"] < len(ended)  # the cut part's episodes: not kept
+    assert cut["monitor"]["episodes"] < len(ended)  # the cut part's episodes: not kept
 
 
 def test_sigterm_to_the_process_group_checkpoints(tmp_path):
@@ -353,17 +357,42 @@ def test_a_pickle_in_a_run_folder_executes_nothing(tmp_path, capsys):
 
 def test_a_best_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
     """Regression: best_model.zip saved after the checkpoint that a resume continues from
-    stayed, with no row of eval.csv for its weights, until a later evaluation beat the rest."""
+    stayed, with no row of eval.csv for its weights, until a later evaluation beat the rest;
+    and the return to beat was the best row's, not best_model.zip's own."""
     run = trained_run(tmp_path, steps=1024, checkpoint_every=256)
     last = run.checkpoint_path(1024)
     shutil.copy(last, run.best_model)  # a best from the steps the resume discards
     last.unlink()
     RunFolder.rng_path(last).unlink()
-    train(run, resume=True, steps=768)  # from the checkpoint at 768: finished there
-    assert not run.best_model.exists()
+    rows = run.eval_rows()
+    rows[1]["mean_return"] = 1e6  # a kept row better than any later one, its weights gone
+    run.write_eval_rows(rows)
+    summary = train(run, resume=True)  # from the checkpoint at 768 on to 1,024
     assert "best_model.zip (from step 1,024) removed" in capsys.readouterr().out
-    train(run, resume=True, steps=1024)  # the next evaluation writes a new best model
-    assert model_step(run.best_model) == 1024
+    assert model_step(run.best_model) == 1024  # the best since the resume
+    assert summary["best_return"] == run.eval_rows()[-1]["mean_return"]
+    rows = run.eval_rows()
+    rows[-1]["mean_return"] = -1e6  # best_model.zip's own row: any later evaluation beats it
+    run.write_eval_rows(rows)
+    summary = train(run, resume=True, steps=1536)
+    later = {r["step"]: r["mean_return"] for r in run.eval_rows() if r["step"] > 1024}
+    best = max(later, key=later.get)
+    assert model_step(run.best_model) == best and summary["best_return"] == later[best]
+
+
+def test_a_resume_without_a_checkpoint_starts_over_cleanly(tmp_path):
+    run = trained_run(tmp_path)
+    shutil.rmtree(run.checkpoint_dir)  # e.g. a kill before the first checkpoint
+    train(run, resume=True)
+    assert [p.name for p in (run.path / "monitor").iterdir()] == ["1.monitor.csv"]
+    assert [row["step"] for row in run.eval_rows()] == [0, 256]
+
+
+def test_a_budget_below_the_newest_checkpoint_is_refused(tmp_path, capsys):
+    run = trained_run(tmp_path, steps=512, checkpoint_every=256)
+    assert main(["--resume", str(run.path), "--steps", "256"]) == 2
+    assert "--steps 256 is below the run's checkpoint at step 512" in capsys.readouterr().err
+    assert RunFolder(run.path).config.steps == 512 and run.finished
 
 
 @pytest.mark.parametrize("name", SUBFOLDERS)

@@ -12,7 +12,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
-from training.checkpoints import rng_states, save_checkpoint, save_model
+from training.checkpoints import model_step, rng_states, save_checkpoint, save_model
 from training.console import say
 from training.run import RunFolder
 
@@ -39,15 +39,17 @@ class Evaluation(BaseCallback):
         return self.rows[-1]["step"] if self.rows else -1
 
     def _on_training_start(self) -> None:
-        # Rows past the model's step came from weights that a resume discarded: drop them.
-        self.rows = self.run.eval_rows(up_to=self.num_timesteps)
-        if len(self.rows) < len(self.run.eval_rows()):
-            self.run.write_eval_rows(self.rows)
-        # ``best``: the return of best_model.zip's weights (gone if a resume discarded them).
-        kept = max((r["mean_return"] for r in self.rows), default=-np.inf)
-        self.best = kept if self.run.best_model.exists() else -np.inf
+        self.rows = self.run.eval_rows()  # a resume has dropped those past its checkpoint
+        self.best = self._best_model_return()
         if self.num_timesteps > self.done_at and self.num_timesteps % self.every == 0:
             self.evaluate()
+
+    def _best_model_return(self) -> float:
+        """The evaluated return of best_model.zip's weights; -inf without one."""
+        if not self.run.best_model.exists():
+            return -np.inf
+        step = model_step(self.run.best_model)
+        return next((r["mean_return"] for r in self.rows if r["step"] == step), -np.inf)
 
     def _on_step(self) -> bool:
         if self.num_timesteps // self.every > self.done_at // self.every:
@@ -133,7 +135,7 @@ class StopOnSignal(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self.rollout_start = self.num_timesteps
-        self.rollout_start_rng = rng_states(self.training_env)
+        self.rollout_start_rng = rng_states(self.model.get_env())
 
     def _handle(self, signum, _frame) -> None:
         name = signal.Signals(signum).name

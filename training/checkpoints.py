@@ -1,7 +1,8 @@
 """Checkpoints and models, saved atomically and loaded without unpickling anything.
 
 A checkpoint is an SB3 zip (model, both optimisers, step count; ``PPO.load`` reads it too) and,
-beside it, the RNG states of Python, NumPy, torch and every env as JSON. Loading never calls
+beside it, the RNG states of Python, NumPy, torch (and each GPU's, once used) and every env as
+JSON. Loading never calls
 SB3's ``load``, whose ``data`` entries may be cloudpickled code: the policy is rebuilt from the
 run's config.json and the zip's tensors are read with ``torch.load(weights_only=True)``; of
 ``data`` only plain JSON numbers are read.
@@ -44,7 +45,7 @@ def save_checkpoint(
     zip: a checkpoint counts once its zip exists."""
     path = run.checkpoint_path(model.num_timesteps)
     with atomic_path(run.rng_path(path)) as tmp:
-        tmp.write_text(json.dumps(states or rng_states(env)))
+        tmp.write_text(json.dumps(states if states is not None else rng_states(env)))
     save_model(model, path)
     return path
 
@@ -180,7 +181,8 @@ def _check_rng(states: dict) -> None:
 
 
 def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
-    """Restore Python's, NumPy's, torch's and every env's RNG to the checkpoint's states."""
+    """Restore Python's, NumPy's, torch's (and the GPUs') and every env's RNG to the checkpoint's
+    states."""
     states = read_rng(run, checkpoint)
     try:
         version, internal, gauss = states["python"]
@@ -188,10 +190,16 @@ def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
         name, keys, pos, has_gauss, cached = states["numpy"]
         np.random.set_state((name, np.array(keys, np.uint32), pos, has_gauss, cached))  # noqa: NPY002
         th.set_rng_state(th.tensor(states["torch"], dtype=th.uint8))
-        # Absent in older checkpoints; ignored on a machine without as many GPUs.
-        cuda = states.get("cuda", [])
-        if cuda and th.cuda.is_available() and len(cuda) == th.cuda.device_count():
+        cuda = states.get("cuda", [])  # absent in older checkpoints
+        gpus = th.cuda.device_count() if th.cuda.is_available() else 0
+        if cuda and len(cuda) == gpus:
             th.cuda.set_rng_state_all([th.tensor(g, dtype=th.uint8) for g in cuda])
+        elif cuda:
+            print(
+                f"{checkpoint.name} has the RNG states of {len(cuda)} GPUs, this machine {gpus}: "
+                "not restored, so the resumed run samples differently",
+                file=sys.stderr,
+            )
         generators = []
         for state in states["envs"]:
             generator = np.random.Generator(np.random.PCG64())

@@ -2,9 +2,10 @@
 
 ``train(run)`` starts or continues the run in a RunFolder. What a resume restores
 (docs/run_folders.md): the weights, both optimisers, the step and update counters, the RNG
-states of Python, NumPy, torch and every env, the evaluation log up to the checkpoint and the
-monitor episodes that had ended by then. Not restored: episodes in flight at the checkpoint
-(every env starts a new episode) and the unfinished rollout of an interrupted session.
+states of Python, NumPy, torch (and the GPUs') and every env, the evaluation log up to the
+checkpoint and the monitor episodes that had ended by then; a best model saved after it is
+removed. Not restored: episodes in flight at the checkpoint (every env starts a new episode)
+and the unfinished rollout of an interrupted session.
 """
 
 from __future__ import annotations
@@ -47,11 +48,20 @@ def train(
 ) -> dict:
     """Run (or continue) training in ``run``, holding its lock; return the summary.
 
-    ``steps``: a new budget for a resumed run (train on to it), set under the lock.
-    ``callbacks``: more SB3 callbacks, called after ours (evaluation, checkpoints, signals).
+    ``steps``: a new budget for a resumed run (train on to it), set under the lock; not below
+    the run's newest checkpoint.
+    ``callbacks``: more SB3 callbacks, called after ours (signals, evaluation, checkpoints,
+    progress). One that stops training leaves a checkpoint of its rollout's start, as a
+    signal does, and the status "stopped".
     """
     with run.lock():
         if steps is not None and steps != run.config.steps:
+            newest = max((step for step, _ in run.checkpoints()), default=0)
+            if planned_steps(steps, run.config.rollout) < newest:
+                raise ValueError(
+                    f"--steps {steps:,} is below the run's checkpoint at step {newest:,}: "
+                    "a budget can grow, or shrink to no less than that"
+                )
             say(f"budget: {run.config.steps:,} -> {steps:,} steps")
             run.set_config(run.config.replace(steps=steps))
             run.final_model.unlink(missing_ok=True)  # not finished at the new budget
@@ -77,12 +87,12 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         if checkpoint is not None:
             model = load_model(checkpoint, config, env)
             restore_rng(run, checkpoint, env)
-            _drop_rolled_back_episodes(
-                run, checkpoint, keep=Path(env.results_writer.file_handler.name)
-            )
-            _drop_discarded_best(run, model.num_timesteps)
         else:
             model = build_model(config, env)
+        if resume:  # from the checkpoint, or from step 0 if there is none
+            _roll_back(
+                run, checkpoint, model.num_timesteps, Path(env.results_writer.file_handler.name)
+            )
         total = planned_steps(config.steps, config.rollout)
         if checkpoint is not None:
             say(f"resuming from step {model.num_timesteps:,} of {total:,} ({checkpoint.name})")
@@ -113,11 +123,12 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
                 model.num_timesteps = stop.rollout_start
                 save_checkpoint(model, env, run, stop.rollout_start_rng)
             raise  # (an error inside an update leaves weights that no checkpoint should hold)
-        if stop.cut:  # the weights (and RNG states) are those of the cut rollout's start
+        cut = stop.cut or model.num_timesteps < total  # by a signal or by another callback
+        if cut:  # the weights (and RNG states) are those of the cut rollout's start
             model.num_timesteps = stop.rollout_start
-        save_checkpoint(model, env, run, stop.rollout_start_rng if stop.cut else None)
+        save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
         elapsed = time.monotonic() - start
-        status = "interrupted" if stop.cut else "finished"
+        status = "interrupted" if stop.cut else "stopped" if cut else "finished"
         if status == "finished":
             if model.num_timesteps > evaluation.done_at:
                 evaluation.evaluate()
@@ -141,10 +152,20 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             eval_env.close()
 
 
-def _drop_discarded_best(run: RunFolder, step: int) -> None:
-    """Remove best_model.zip if its weights came after ``step``, the checkpoint resumed from
-    (eval.csv no longer has their row), or if it does not read. The next evaluation writes a
-    new one."""
+def _roll_back(run: RunFolder, checkpoint: Path | None, step: int, keep: Path) -> None:
+    """Drop what came after ``step``, that of the checkpoint resumed from (or 0 without one):
+    the evaluation rows, the monitor episodes (``keep``: this session's own CSV) and a best
+    model saved later (eval.csv no longer has its row) or unreadable."""
+    rows = run.eval_rows()
+    kept_rows = [row for row in rows if row["step"] <= step]
+    if len(kept_rows) < len(rows):
+        run.write_eval_rows(kept_rows)
+    if checkpoint is None:
+        for path in (run.path / "monitor").glob("*.monitor.csv"):
+            if path != keep:
+                path.unlink()
+    else:
+        _drop_rolled_back_episodes(run, checkpoint, keep)
     if not run.best_model.exists():
         return
     try:
@@ -157,7 +178,7 @@ def _drop_discarded_best(run: RunFolder, step: int) -> None:
         say(f"best_model.zip ({what}) removed: the resumed run is at step {step:,}")
 
 
-def _drop_rolled_back_episodes(run: RunFolder, checkpoint, keep: Path) -> None:
+def _drop_rolled_back_episodes(run: RunFolder, checkpoint: Path, keep: Path) -> None:
     """Cut the monitor CSVs back to the episodes that had ended at the checkpoint (``keep``:
     this session's own file)."""
     kept = read_rng(run, checkpoint).get("monitor")  # checked: "N.monitor.csv", episodes >= 0
