@@ -90,6 +90,7 @@ class ReachPolicy(ActorCriticPolicy):
         if graph is None:
             raise ValueError("ReachPolicy needs the env's kinematic graph (graph=...)")
         self.variant = variant
+        self.last_image_features: tuple[th.Tensor, th.Tensor] | None = None
         self.graph = graph_dict(graph)
         self.input_models = spec.input_models if input_models is None else input_models
         self.node_actions = node_actions
@@ -164,6 +165,13 @@ class ReachPolicy(ActorCriticPolicy):
             return th.cat(
                 [self.encoder.features(images[i : i + chunk]) for i in range(0, len(images), chunk)]
             )
+
+    def forward(self, obs, deterministic: bool = False):
+        """SB3's action step; it keeps (frames, features) for the rollout buffer."""
+        if self.uses_images and FEATURES_KEY not in obs:
+            obs = {**obs, FEATURES_KEY: self.image_features(obs["image"])}
+            self.last_image_features = (obs["image"], obs[FEATURES_KEY])
+        return super().forward(obs, deterministic)
 
     def extract_features(self, obs, features_extractor=None) -> th.Tensor:
         obs = dict(obs)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import diagrams
@@ -107,3 +108,27 @@ def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
         expected = before.features(frames)
     np.testing.assert_allclose(buffer._features, expected, atol=1e-5)
     assert not th.allclose(model.policy.image_features(frames), expected)  # then it trained
+    # They are those computed while collecting, each with its own frame, in the buffer's order.
+    collected = buffer.collected_features()
+    np.testing.assert_allclose(collected, expected, atol=1e-5)
+    assert th.equal(buffer._features, collected)
+
+
+class _ForwardOnOtherFrames(BaseCallback):
+    """An action step on other frames between collection's own and the buffer's ``add``."""
+
+    def _on_step(self) -> bool:
+        observation = self.model.observation_space.sample()
+        self.model.policy(self.model.policy.obs_to_tensor(observation)[0])
+        return True
+
+
+def test_features_are_computed_again_when_collections_do_not_match_the_frames():
+    model = _ppo("cnn-gn")
+    before = copy.deepcopy(model.policy.encoder)
+    model.learn(total_timesteps=128, callback=_ForwardOnOtherFrames())
+    buffer = model.rollout_buffer
+    assert buffer.collected_features() is None
+    frames, _ = buffer.frames_and_targets()
+    with th.no_grad():
+        np.testing.assert_allclose(buffer._features, before.features(frames), atol=1e-5)

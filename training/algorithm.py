@@ -44,9 +44,10 @@ def torch_threads(n: int):
 class EncoderPPO(PPO):
     """PPO whose policy's image encoder is trained apart, after each update, on the rollout.
 
-    The rollout buffer hands PPO the encoder's features of its frames, computed once per
-    rollout; then ``encoder_epochs`` of Adam on MSE(predicted, true normalised target) over the
-    same frames. Without images (the full-state models) this is plain PPO.
+    The rollout buffer hands PPO the encoder's features of its frames, those computed while
+    collecting (the encoder is fixed until the rollout's end); then ``encoder_epochs`` of Adam
+    on MSE(predicted, true normalised target) over the same frames. Without images (the
+    full-state models) this is plain PPO.
 
     Threads: while the env workers step, inference runs on one PyTorch thread (spinning
     intra-op threads would take the workers' cores: measured 2.6x slower with a neighbour,
@@ -72,6 +73,7 @@ class EncoderPPO(PPO):
         super()._setup_model()
         self.encoder_trainer = None
         if self.policy.encoder is not None:
+            self.rollout_buffer.feature_source = lambda: self.policy.last_image_features
             self.encoder_trainer = EncoderTrainer(
                 self.policy.encoder,
                 lr=self.encoder.lr,
@@ -90,7 +92,10 @@ class EncoderPPO(PPO):
                 return
             frames, targets = self.rollout_buffer.frames_and_targets()
             frames, targets = frames.to(self.device), targets.to(self.device)
-            self.rollout_buffer.use_features(self.policy.image_features(frames))
+            features = self.rollout_buffer.collected_features()
+            if features is None:
+                features = self.policy.image_features(frames)
+            self.rollout_buffer.use_features(features)
             super().train()
             self._train_encoder(frames, targets)
 
