@@ -3,8 +3,8 @@
 # CNN-GN pilot per task, and the paper-preset GN runs (2 seeds a task), all at 1M steps.
 # Two lanes on one Ray head of 2 CPUs, one trial per lane at a time, one CPU each (with one
 # update thread apiece, two trials run at about 0.9x of one alone: BENCHMARKS.md, contention):
-#   lane A: the CNN-GN pilots (iiwa first), then the paper-preset GN runs;
-#   lane B: the state cells' seeds, seed by seed.
+#   lane A: the CNN-GN pilots (iiwa first), about 4 hours each;
+#   lane B: the state cells' seeds, seed by seed, then the paper-preset GN runs.
 # Each command names exactly one unfinished trial (--seeds N runs seeds 0..N-1 and skips the
 # finished ones), so the lanes never share a trial. Run from a frozen checkout with its own
 # venv; rerunning skips finished trials and resumes interrupted ones from their checkpoints.
@@ -20,7 +20,6 @@ one() {
 lane_a() {
   one table1 iiwa cnn-gn 1
   one table1 planar cnn-gn 1
-  for env in planar iiwa; do for n in 1 2; do one paper "$env" gn "$n"; done; done
 }
 lane_b() {
   for n in 3 4 5; do  # n = 3: seed 2 (seeds 0-1, and planar's seed 2, finished before)
@@ -29,6 +28,7 @@ lane_b() {
       one table1 "$env" "$model" "$n"
     done
   done
+  for env in planar iiwa; do for n in 1 2; do one paper "$env" gn "$n"; done; done
 }
 lane_a &
 sleep 60  # lane A's trial takes its CPU first
