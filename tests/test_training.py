@@ -109,16 +109,20 @@ class _StopAt(BaseCallback):
         return self.how == "signal"
 
 
-@pytest.mark.parametrize(("how", "status"), [("signal", "interrupted"), ("callback", "stopped")])
-def test_a_cut_rollouts_checkpoint_is_that_of_its_start(tmp_path, how, status):
+@pytest.mark.parametrize(
+    ("how", "at", "status"),
+    [("signal", 1208, "interrupted"), ("callback", 1208, "stopped"), ("callback", 1280, "stopped")],
+)
+def test_a_cut_rollouts_checkpoint_is_that_of_its_start(tmp_path, how, at, status):
     """Regression: a cut rollout's checkpoint had the weights and step of the rollout's start
     but the RNG states and monitor count of the signal's moment, so a resume skipped the cut
-    part's targets and kept its episodes; a callback's stop went unnoticed ("finished")."""
+    part's targets and kept its episodes; a callback's stop went unnoticed ("finished"), also
+    on the last step of the last rollout (1,280), whose update then never ran."""
     reference = trained_run(tmp_path / "reference", steps=1280, checkpoint_every=256)
     run = RunFolder.create(tiny_config(steps=1280), tmp_path / "cut")
     # Rollouts of 4 envs x 64 steps; the 300-step episodes end at step 1,200, in the rollout
-    # that starts at 1,024: the cut comes 8 steps after them.
-    summary = train(run, callbacks=[_StopAt(1208, how)])
+    # that starts at 1,024: the cut comes 8 (or 80) steps after them.
+    summary = train(run, callbacks=[_StopAt(at, how)])
     assert summary["status"] == status and summary["steps"] == 1024
     assert not run.finished
     cut = read_rng(run, run.checkpoint_path(1024))
@@ -378,6 +382,17 @@ def test_a_best_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
     later = {r["step"]: r["mean_return"] for r in run.eval_rows() if r["step"] > 1024}
     best = max(later, key=later.get)
     assert model_step(run.best_model) == best and summary["best_return"] == later[best]
+
+
+def test_a_final_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
+    run = trained_run(tmp_path, steps=512, checkpoint_every=256)
+    newest = run.checkpoint_path(512)
+    newest.unlink()  # e.g. corrupt: the resume goes back to 256
+    RunFolder.rng_path(newest).unlink()
+    summary = train(run, resume=True, callbacks=[_StopAt(300, "callback")])
+    assert summary["status"] == "stopped" and summary["steps"] == 256
+    assert "final_model.zip (from step 512) removed" in capsys.readouterr().out
+    assert not run.finished  # it was not: its final model came from the discarded steps
 
 
 def test_a_resume_without_a_checkpoint_starts_over_cleanly(tmp_path):

@@ -131,11 +131,16 @@ class StopOnSignal(BaseCallback):
         self.cut = False  # whether the signal stopped training inside a rollout
         self.rollout_start = 0
         self.rollout_start_rng: dict | None = None
+        self.rollout_complete = True  # False from a rollout's start until it has all its steps
         self._previous: dict = {}
 
     def _on_rollout_start(self) -> None:
         self.rollout_start = self.num_timesteps
         self.rollout_start_rng = rng_states(self.model.get_env())
+        self.rollout_complete = False
+
+    def _on_rollout_end(self) -> None:  # SB3 calls it only for a rollout that was not stopped
+        self.rollout_complete = True
 
     def _handle(self, signum, _frame) -> None:
         name = signal.Signals(signum).name

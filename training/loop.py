@@ -56,7 +56,8 @@ def train(
     """
     with run.lock():
         if steps is not None and steps != run.config.steps:
-            newest = max((step for step, _ in run.checkpoints()), default=0)
+            checkpoint = latest_checkpoint(run, run.config.n_envs)
+            newest = model_step(checkpoint) if checkpoint is not None else 0
             if planned_steps(steps, run.config.rollout) < newest:
                 raise ValueError(
                     f"--steps {steps:,} is below the run's checkpoint at step {newest:,}: "
@@ -107,7 +108,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run)
         callbacks = [stop, evaluation, Checkpoints(config.checkpoint_every, run)]
         callbacks += [Progress(total, evaluation), *extra]
-        if model.num_timesteps % config.eval_every == 0:
+        evaluated = {row["step"] for row in run.eval_rows()}
+        if model.num_timesteps % config.eval_every == 0 and model.num_timesteps not in evaluated:
             say(f"evaluating {config.eval_episodes} episodes at step {model.num_timesteps:,}")
         start, start_steps = time.monotonic(), model.num_timesteps
         try:
@@ -123,7 +125,7 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
                 model.num_timesteps = stop.rollout_start
                 save_checkpoint(model, env, run, stop.rollout_start_rng)
             raise  # (an error inside an update leaves weights that no checkpoint should hold)
-        cut = stop.cut or model.num_timesteps < total  # by a signal or by another callback
+        cut = stop.cut or not stop.rollout_complete  # by a signal or by another callback
         if cut:  # the weights (and RNG states) are those of the cut rollout's start
             model.num_timesteps = stop.rollout_start
         save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
@@ -154,8 +156,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
 
 def _roll_back(run: RunFolder, checkpoint: Path | None, step: int, keep: Path) -> None:
     """Drop what came after ``step``, that of the checkpoint resumed from (or 0 without one):
-    the evaluation rows, the monitor episodes (``keep``: this session's own CSV) and a best
-    model saved later (eval.csv no longer has its row) or unreadable."""
+    the evaluation rows, the monitor episodes (``keep``: this session's own CSV), and a best or
+    final model saved later (eval.csv no longer has the best's row) or unreadable."""
     rows = run.eval_rows()
     kept_rows = [row for row in rows if row["step"] <= step]
     if len(kept_rows) < len(rows):
@@ -166,16 +168,17 @@ def _roll_back(run: RunFolder, checkpoint: Path | None, step: int, keep: Path) -
                 path.unlink()
     else:
         _drop_rolled_back_episodes(run, checkpoint, keep)
-    if not run.best_model.exists():
-        return
-    try:
-        saved = model_step(run.best_model)
-    except ValueError:
-        saved = None
-    if saved is None or saved > step:
-        run.best_model.unlink()
-        what = "unreadable" if saved is None else f"from step {saved:,}"
-        say(f"best_model.zip ({what}) removed: the resumed run is at step {step:,}")
+    for path in (run.best_model, run.final_model):
+        if not path.exists():
+            continue
+        try:
+            saved = model_step(path)
+        except ValueError:
+            saved = None
+        if saved is None or saved > step:
+            path.unlink()
+            what = "unreadable" if saved is None else f"from step {saved:,}"
+            say(f"{path.name} ({what}) removed: the resumed run is at step {step:,}")
 
 
 def _drop_rolled_back_episodes(run: RunFolder, checkpoint: Path, keep: Path) -> None:
@@ -187,8 +190,10 @@ def _drop_rolled_back_episodes(run: RunFolder, checkpoint: Path, keep: Path) -> 
     session = int(kept["file"].split(".")[0])
     for path in sorted((run.path / "monitor").glob("*.monitor.csv")):
         number = path.name.split(".")[0]
+        if path == keep:  # this session's (its name may be the kept one's, if that is gone)
+            continue
         if path.name == kept["file"]:
             lines = path.read_text().splitlines(keepends=True)  # JSON line, header, rows
             write_text_atomic(path, "".join(lines[: 2 + kept["episodes"]]))
-        elif number.isdigit() and int(number) > session and path != keep:
+        elif number.isdigit() and int(number) > session:
             path.unlink()  # a later session, wholly rolled back
