@@ -207,3 +207,14 @@ def test_no_cost_ratio_against_a_scripted_reach_that_is_not_a_cost(tmp_path):
     runs = [dataclasses.replace(r, reference=5.0) for r in find_runs(tmp_path)]
     verdicts = findings(runs, 100_000).set_index("claim").verdict
     assert verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "pending"
+
+
+def test_a_table1_cell_off_the_papers_mean_says_which_side(tmp_path):
+    # Planar MLP at 279-281 on three seeds, against the paper's 272: significantly higher.
+    steps = range(0, 300_001, 100_000)
+    for seed, value in enumerate((279.0, 280.0, 281.0)):
+        _write_run(tmp_path, "mlp", seed, [(s, value, 1.0) for s in steps])
+        _write_run(tmp_path, "gn", seed, [(s, value - 40.0, 1.0) for s in steps])
+    verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
+    assert verdicts["Table 1 planar mlp: 272"] == "not reproduced (higher than the paper's)"
+    assert verdicts["Table 1 planar gn: 262"] == "not reproduced (lower than the paper's)"

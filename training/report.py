@@ -320,8 +320,8 @@ def _compare(a: np.ndarray, b: np.ndarray, claim: str) -> tuple[str, str]:
 
 def findings(runs: list[Run], window: int) -> pd.DataFrame:
     """Each claim of the paper's Section V (and its Table 1 cells) with our numbers and a
-    verdict: reproduced, not reproduced (a band's test on one seed adds "(1 seed)"),
-    inconclusive or pending."""
+    verdict: reproduced, not reproduced (a band's test on one seed adds "(1 seed)"; a Table 1
+    cell's says whether ours is higher or lower), inconclusive or pending."""
     rows = []
 
     def add(claim: str, ours: str, test: str, verdict: str) -> None:
@@ -334,10 +334,9 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ours = _finals(runs, task, model, window)
         if len(ours) >= 2:
             p = stats.ttest_1samp(ours, mean).pvalue
-            test, verdict = (
-                f"one-sample t, p = {p:.3f}",
-                "reproduced" if p >= ALPHA else ("not reproduced"),
-            )
+            side = "higher" if ours.mean() > mean else "lower"
+            test = f"one-sample t, p = {p:.3f}"
+            verdict = "reproduced" if p >= ALPHA else f"not reproduced ({side} than the paper's)"
         else:
             test, verdict = "-", "inconclusive (1 seed)" if len(ours) else "pending"
         add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
