@@ -33,6 +33,20 @@ def test_named_grids_expand_to_their_trials_seed_by_seed():
     }
 
 
+def test_a_grid_without_an_address_runs_its_own_ray_beside_a_running_cluster(tmp_path):
+    """Regression: with a cluster on the machine (as `ray start` leaves one), ray.init() without
+    an address joined it and refused num_cpus, so the grid failed at once."""
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1}, enable_token_auth=False)
+    try:
+        args = ["--env", "planar", "--models", "mlp", "--seeds", "1", "--out", str(tmp_path)]
+        assert main([*args, *TINY]) == 0
+    finally:
+        cluster.shutdown()
+    assert trial_state(tmp_path / "planar-mlp-table1-seed0") == "finished"
+
+
 def test_tiny_grid_on_local_ray_produces_table_and_figures(tmp_path, capsys):
     out = tmp_path / "grid"
     args = ["--env", "planar", "--models", "gn,mlp", "--seeds", "2", "--out", str(out), *TINY]

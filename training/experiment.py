@@ -128,7 +128,14 @@ def run_grid(
     if address:
         ray.init(address=address)
     else:
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, configure_logging=False)
+        # "local": a new Ray of its own; with no address, ray.init joins a cluster that
+        # `ray start` left on this machine (and refuses num_cpus).
+        ray.init(
+            address="local",
+            num_cpus=os.cpu_count(),
+            include_dashboard=False,
+            configure_logging=False,
+        )
     try:
         remote = ray.remote(num_cpus=cpus_per_trial)(run_trial)
         for config in configs:

@@ -12,9 +12,13 @@
 set -uo pipefail
 out=${1:?usage: run_stage1.sh OUT_DIR}
 py=${PYTHON:-.venv/bin/python}
-"$(dirname "$py")/ray" start --head --num-cpus 2 --include-dashboard false --disable-usage-stats
+# An explicit address, not "auto": a test's Ray cluster (or its shutdown) rewrites or removes
+# /tmp/ray/ray_current_cluster, which "auto" reads.
+address=127.0.0.1:${RAY_PORT:-6390}
+"$(dirname "$py")/ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
+  --num-cpus 2 --include-dashboard false --disable-usage-stats
 one() {
-  "$py" -m training.experiment --address auto --steps 1000000 --cpus-per-trial 1 --out "$out" \
+  "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial 1 --out "$out" \
     --preset "$1" --env "$2" --models "$3" --seeds "$4" || echo "FAILED: $*"
 }
 lane_a() {
