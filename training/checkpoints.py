@@ -2,10 +2,9 @@
 
 A checkpoint is an SB3 zip (model, both optimisers, step count; ``PPO.load`` reads it too) and,
 beside it, the RNG states of Python, NumPy, torch (and each GPU's, once used) and every env as
-JSON. Loading never calls
-SB3's ``load``, whose ``data`` entries may be cloudpickled code: the policy is rebuilt from the
-run's config.json and the zip's tensors are read with ``torch.load(weights_only=True)``; of
-``data`` only plain JSON numbers are read.
+JSON. Loading never calls SB3's ``load``, whose ``data`` entries may be cloudpickled code: the
+policy is rebuilt from the run's config.json and the zip's tensors are read with
+``torch.load(weights_only=True)``; of ``data`` only plain JSON numbers are read.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 ``train(run)`` starts or continues the run in a RunFolder. What a resume restores
 (docs/run_folders.md): the weights, both optimisers, the step and update counters, the RNG
 states of Python, NumPy, torch (and the GPUs') and every env, the evaluation log up to the
-checkpoint and the monitor episodes that had ended by then; a best model saved after it is
-removed. Not restored: episodes in flight at the checkpoint (every env starts a new episode)
+checkpoint and the monitor episodes that had ended by then; a best or final model saved after
+it is removed. Not restored: episodes in flight at the checkpoint (every env starts a new episode)
 and the unfinished rollout of an interrupted session.
 """
 

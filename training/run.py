@@ -178,8 +178,8 @@ class RunFolder:
     def eval_log(self) -> Path:
         return self.path / "eval.csv"
 
-    def eval_rows(self, up_to: int | None = None) -> list[dict]:
-        """The evaluation rows (typed), at steps <= ``up_to`` if given.
+    def eval_rows(self) -> list[dict]:
+        """The evaluation rows (typed).
 
         A file that is empty is no rows; a row that does not parse (a cut-off write) is an error
         that names the file and the line.
@@ -199,8 +199,7 @@ class RunFolder:
                 typed = {k: (int if k == "step" else float)(row[k]) for k in EVAL_FIELDS}
             except (TypeError, ValueError):
                 raise ValueError(f"{self.eval_log}, line {line}: cannot read {row}") from None
-            if up_to is None or typed["step"] <= up_to:
-                rows.append(typed)
+            rows.append(typed)
         return rows
 
     def write_eval_rows(self, rows: list[dict]) -> None:
