@@ -32,13 +32,13 @@ def _curve(rows):
     return pd.DataFrame(rows, columns=["step", "mean_return", "success_rate"])
 
 
-def _write_run(root, model, seed, rows, env="planar", steps=300_000, **options):
+def _write_run(root, model, seed, rows, env="planar", steps=300_000, episode_std=0.0, **options):
     config = train_config("table1", env=env, model=model, seed=seed, steps=steps, **options)
     folder = root / config.name
     folder.mkdir(parents=True)
     (folder / "config.json").write_text(config.to_json())
     frame = _curve(rows)
-    frame["std_return"] = 0.0
+    frame["std_return"] = episode_std
     frame["mean_length"] = 100.0
     frame.to_csv(folder / "eval.csv", index=False)
 
@@ -72,6 +72,15 @@ def test_table_mean_and_std_over_seeds_by_hand(tmp_path):
     assert list(summary.model) == ["cnn-gn", "mlp"]  # the paper's column order
 
 
+def test_fresh_target_std_by_hand(tmp_path):
+    # 240, 250, 260 over the last 100k (within-run std sqrt(200 / 3)), each evaluation's 20
+    # episodes spread by 20: sqrt(200 / 3 + 20^2 / 20) on fresh targets.
+    _write_run(tmp_path, "gn", 0, SEED0, episode_std=20.0)
+    row = table(find_runs(tmp_path), window=100_000, threshold=None).iloc[0]
+    assert row.return_within_std == pytest.approx(np.sqrt(200 / 3))
+    assert row.return_within_std_fresh_targets == pytest.approx(np.sqrt(200 / 3 + 20.0))
+
+
 def test_mean_curve_by_hand(tmp_path):
     _write_run(tmp_path, "cnn-gn", 0, SEED0)
     _write_run(tmp_path, "cnn-gn", 1, SEED1[:-1])  # one evaluation short: shared steps only
@@ -92,7 +101,7 @@ def test_report_writes_table_and_figures(tmp_path):
     assert not list(out.glob("curves_planar_*"))  # no ablation runs, no ablation figures
     # 250 over 200k-300k (240, 250, 260), +- the within-run std of those three.
     assert (
-        "| planar | cnn-gn | 1 (1) | 300,000 | 250.0 +- 8.2 | 0.0 | - |"
+        "| planar | cnn-gn | 1 (1) | 300,000 | 250.0 +- 8.2 | 8.2 | 0.0 | - |"
         in (out / "table1.md").read_text()
     )
     findings = (out / "findings.md").read_text()

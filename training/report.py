@@ -57,9 +57,10 @@ class Run:
     seed: int
     budget: int  # the run's steps setting
     threshold: float | None  # the task's report threshold
-    curve: pd.DataFrame  # columns: step, mean_return, success_rate
+    curve: pd.DataFrame  # eval.csv's columns: step, mean_return, std_return, success_rate...
     trained: int  # steps trained: the newest checkpoint's, or the last evaluation's
     reference: float  # the scripted reach's mean return on the run's task (its scale)
+    eval_episodes: int = 20  # episodes an evaluation
 
     @property
     def finished(self) -> bool:
@@ -119,6 +120,7 @@ def find_runs(root: Path) -> list[Run]:
                 curve,
                 max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])]),
                 _reference(config, folder.path),
+                config.eval_episodes,
             )
         )
     if not runs:
@@ -162,6 +164,17 @@ def within_run_std(curve: pd.DataFrame, window: int, budget: int | None = None) 
     return float(final_window(curve, window, budget)["mean_return"].std(ddof=0))
 
 
+def fresh_target_std(
+    curve: pd.DataFrame, window: int, episodes: int, budget: int | None = None
+) -> float:
+    """The within-run std that evaluations on fresh targets would have, estimated: our
+    evaluations see the same targets each time, so add the episodes' spread over an
+    evaluation of ``episodes`` episodes: sqrt(within^2 + mean(std_return)^2 / episodes)."""
+    last = final_window(curve, window, budget)
+    within = last["mean_return"].std(ddof=0)
+    return float(np.sqrt(within**2 + last["std_return"].mean() ** 2 / episodes))
+
+
 def bootstrap_interval(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
     """95 % bootstrap (BCa) interval of the mean; NaN for fewer than two values."""
     if len(values) < 2 or np.all(values == values[0]):
@@ -192,6 +205,7 @@ def table(runs: list[Run], window: int, threshold: float | None) -> pd.DataFrame
             limit = threshold if threshold is not None else group[0].threshold
             finals = np.array([final_performance(r.curve, window, r.budget) for r in group])
             within = [within_run_std(r.curve, window, r.budget) for r in group]
+            fresh = [fresh_target_std(r.curve, window, r.eval_episodes, r.budget) for r in group]
             reach = np.array(
                 [steps_to_threshold(r.curve, limit) for r in group] if limit is not None else []
             )
@@ -206,6 +220,7 @@ def table(runs: list[Run], window: int, threshold: float | None) -> pd.DataFrame
                     "steps": min(r.trained for r in group),
                     "return_mean": finals[:, 0].mean(),
                     "return_within_std": float(np.mean(within)),
+                    "return_within_std_fresh_targets": float(np.mean(fresh)),
                     "return_std": finals[:, 0].std(),
                     "return_ci_low": low,
                     "return_ci_high": high,
@@ -229,12 +244,16 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
         "deviation over seeds and a 95 % bootstrap interval of the mean over seeds; the success "
         "rate; the steps until the evaluation return first reaches the threshold (mean +- std "
         "over the seeds that did). `finished` counts the seeds that reached their budget. "
+        "`+- fresh targets`: the within-run std that evaluations on fresh targets would have "
+        "(ours see the same targets each time), sqrt(within^2 + episode std^2 / episodes), "
+        "averaged across runs. "
         "`scripted reach`: the mean return of `diagrams.scripted_reach` on the same task (100 "
         "episodes), a competent reach with no training, for the task's return scale.",
         "",
-        "| task | model | seeds (finished) | steps | return +- within-run std | std over seeds "
-        "| 95 % CI | success | scripted reach | threshold | steps to threshold |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| task | model | seeds (finished) | steps | return +- within-run std "
+        "| +- fresh targets | std over seeds | 95 % CI | success | scripted reach | threshold "
+        "| steps to threshold |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in summary.itertuples():
         if row.seeds_reaching_threshold:
@@ -251,7 +270,8 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
         )
         lines.append(
             f"| {row.task} | {row.model} | {row.seeds} ({row.finished}) | {row.steps:,} | "
-            f"{row.return_mean:.1f} +- {row.return_within_std:.1f} | {row.return_std:.1f} | "
+            f"{row.return_mean:.1f} +- {row.return_within_std:.1f} | "
+            f"{row.return_within_std_fresh_targets:.1f} | {row.return_std:.1f} | "
             f"{ci} | {row.success_mean:.0%} | {row.scripted_reach:.1f} | {row.threshold:g} | "
             f"{reach} |"
         )
