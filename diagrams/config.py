@@ -43,9 +43,8 @@ class CameraConfig:
     clear_color: tuple[float, float, float] = (0.9, 0.9, 1.0)
     sun: bool = False  # a sun and a fill light instead of the flat headlight
     blur: bool = False  # 3x3 Gaussian on the grey image (the authors' 3D pipeline)
-    # The encoder's input normalisation, (grey / 255 - pixel_mean) / pixel_std: the task's own
-    # image statistics (`python -m diagrams.scripted_reach --image-statistics`); by default the
-    # authors' 2D ones.
+    # The encoder's input normalisation, (grey / 255 - pixel_mean) / pixel_std; by default the
+    # authors' 2D one. Check a new scene's with `python -m training.encoder_probe --env TASK`.
     pixel_mean: float = 0.885
     pixel_std: float = 0.14
 

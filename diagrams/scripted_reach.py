@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
         "--image-statistics", action="store_true",
-        help="print the mean and std of the camera's grey frames (for [camera] pixel_mean/std)",
+        help="print the mean and std of the camera's grey frames over the scripted reaches",
     )  # fmt: skip
     args = parser.parse_args(argv)
     try:

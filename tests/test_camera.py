@@ -54,15 +54,12 @@ def test_planar_shades_separate_in_grey(planar_env):
 
 
 @pytest.mark.parametrize("task", ["iiwa", "panda"])
-def test_the_encoder_sees_the_tasks_frames_normalised(task):
-    # The paper's "normalized grayscale image": with the task camera's own statistics, frames
-    # along scripted reaches come out at about zero mean and unit spread (with the 2D ones the
-    # iiwa's were at -1.9).
+def test_the_encoder_normalises_with_the_tasks_camera_settings(task):
+    # The policy's encoder takes the task camera's pixel_mean / pixel_std (grey mapped to
+    # [-1, 1] on the 3D scenes), not the 2D default (tests/test_encoder_probe.py: why).
     import torch as th
 
-    from diagrams.config import task_config
     from diagrams.env import ReachEnv
-    from diagrams.scripted_reach import ScriptedReach, scripted_episode
     from models import ReachPolicy
     from training.config import train_config
 
@@ -72,14 +69,9 @@ def test_the_encoder_sees_the_tasks_frames_normalised(task):
         env.observation_space, env.action_space, lambda _: 0.0,
         **config.policy_kwargs(env.kinematic_graph),
     )  # fmt: skip
-    scripted = ScriptedReach(env)
-    frames = [  # seeds 100-102: not those the statistics were measured on
-        observation["image"]
-        for seed in (100, 101, 102)
-        for observation, _, _ in scripted_episode(env, scripted, seed)
-    ]
-    images = th.as_tensor(np.stack(frames))
     encoder = policy.encoder
+    assert (encoder.pixel_mean, encoder.pixel_std) == (0.5, 0.5)
+    observation, _ = env.reset(seed=0)
+    images = th.as_tensor(observation["image"][None])
     x = (images.float() / 255.0 - encoder.pixel_mean) / encoder.pixel_std
-    assert encoder.pixel_mean == task_config(task).camera.pixel_mean != 0.885
-    assert abs(float(x.mean())) < 0.3 and 0.7 < float(x.std()) < 1.3
+    assert -1.0 <= float(x.min()) and float(x.max()) <= 1.0
