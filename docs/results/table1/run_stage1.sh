@@ -6,9 +6,10 @@
 #   lane A: the CNN-GN pilots (iiwa first), about 4 hours each;
 #   lane B: the state cells' seeds, seed by seed, then the paper-preset GN runs.
 # Each command names exactly one unfinished trial (--seeds N runs seeds 0..N-1 and skips the
-# finished ones), so the lanes never share a trial. Run from a frozen checkout with its own
-# venv; rerunning skips finished trials and resumes interrupted ones from their checkpoints.
-# Usage: PYTHON=VENV/bin/python run_stage1.sh OUT_DIR
+# finished ones), so the lanes never share a trial. Run it from inside the frozen checkout
+# (Python imports `training` from the working directory; the head's workers run PYTHON's venv).
+# Rerunning skips finished trials and resumes interrupted ones from their checkpoints.
+# Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python run_stage1.sh OUT_DIR
 set -uo pipefail
 out=${1:?usage: run_stage1.sh OUT_DIR}
 py=${PYTHON:-.venv/bin/python}
@@ -18,15 +19,15 @@ address=127.0.0.1:${RAY_PORT:-6390}
 "$(dirname "$py")/ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
   --num-cpus 2 --include-dashboard false --disable-usage-stats
 one() {
-  "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial 1 --out "$out" \
-    --preset "$1" --env "$2" --models "$3" --seeds "$4" || echo "FAILED: $*"
+  "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial 1 \
+    --out "$out" --preset "$1" --env "$2" --models "$3" --seeds "$4" || echo "FAILED: $*"
 }
 lane_a() {
   one table1 iiwa cnn-gn 1
   one table1 planar cnn-gn 1
 }
 lane_b() {
-  for n in 3 4 5; do  # n = 3: seed 2 (seeds 0-1, and planar's seed 2, finished before)
+  for n in 4 5; do  # seeds 3 and 4 (seeds 0-2 of every cell finished in sessions 2-4)
     for cell in "planar gn" "planar mlp" "iiwa mlp" "iiwa gn"; do
       read -r env model <<< "$cell"
       one table1 "$env" "$model" "$n"
