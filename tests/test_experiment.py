@@ -86,7 +86,7 @@ def test_failed_trial_is_reported_and_the_others_go_on(tmp_path, capsys):
 
 def test_which_differences_make_another_experiment():
     gn, cnn = (train_config("table1", env="iiwa", model=m) for m in ("gn", "cnn-gn"))
-    new_camera = dataclasses.replace(gn.task.camera, pixel_mean=0.5)
+    new_camera = dataclasses.replace(gn.task.camera, pixel_mean=gn.task.camera.pixel_mean + 0.1)
     assert not other_settings(gn.replace(workers=1, update_threads=2, steps=5), gn)
     assert not other_settings(gn.replace(task=gn.task.replace(camera=new_camera)), gn)
     assert other_settings(cnn.replace(task=cnn.task.replace(camera=new_camera)), cnn)
