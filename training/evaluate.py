@@ -43,11 +43,15 @@ class DeterministicPolicy:
             return self.policy.encoder.predict_target(image)[0].numpy()
 
 
+def _is_step(text: str) -> bool:
+    return text.isascii() and text.isdigit()
+
+
 def model_path(run, which: str) -> Path:
     """The model zip ``which`` names: best, final, latest (checkpoint) or a checkpoint's step."""
     from training.checkpoints import latest_checkpoint
 
-    if which.isascii() and which.isdigit():
+    if _is_step(which):
         path = run.checkpoint_path(int(which))
         if not path.exists():
             steps = ", ".join(f"{step:,}" for step, _ in sorted(run.checkpoints())) or "none"
@@ -62,7 +66,7 @@ def model_path(run, which: str) -> Path:
 
 
 def _model_choice(text: str) -> str:
-    if text in ("best", "final", "latest") or (text.isascii() and text.isdigit()):
+    if text in ("best", "final", "latest") or _is_step(text):
         return text
     raise argparse.ArgumentTypeError(f"{text!r}: expected best, final, latest or a step")
 
