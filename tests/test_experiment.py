@@ -4,9 +4,11 @@ import dataclasses
 
 import pytest
 
-from training.config import train_config
+from training.config import parse_settings, train_config
 from training.experiment import GRIDS, TASKS, main, other_settings, trial_state, trials
+from training.export_results import main as export_main
 from training.report import main as report_main
+from training.run import RunFolder
 
 TINY = [
     "--steps", "256", "--cpus-per-trial", "1",
@@ -92,6 +94,57 @@ def test_which_differences_make_another_experiment():
     assert other_settings(cnn.replace(task=cnn.task.replace(camera=new_camera)), cnn)
     assert other_settings(gn.replace(task=gn.task.replace(control_period=0.02)), gn)
     assert other_settings(gn.replace(seed=1), gn)
+    # The restart rule picks which trials are kept; encoder settings matter only to images.
+    rule = dataclasses.replace(cnn.encoder, abandon_loss=None, abandon_steps=7)
+    assert not other_settings(cnn.replace(encoder=rule), cnn)
+    lr = dataclasses.replace(cnn.encoder, lr=1e-3)
+    assert other_settings(cnn.replace(encoder=lr), cnn)
+    assert not other_settings(gn.replace(encoder=lr), gn)
+
+
+def test_an_abandoned_trial_is_replaced_by_its_cells_next_seed(tmp_path, capsys):
+    out = tmp_path / "grid"
+    args = ["--env", "planar", "--models", "cnn-gn", "--out", str(out), *TINY]
+    names = [f"planar-cnn-gn-table1-seed{s}" for s in range(4)]
+    # A limit of 0 abandons every seed: seed 0, then seed 1 in its place; then the cell fails.
+    rule = ["--set", "encoder.abandon_steps=1", "--set", "encoder.abandon_loss=0"]
+    assert main([*args, "--seeds", "1", *rule]) == 1
+    output = capsys.readouterr().out
+    assert f"{names[0]}: abandoned at step 128" in output and f"{names[1]}: abandoned" in output
+    assert "planar-cnn-gn-table1 (cell): FAILED 2 seeds abandoned" in output
+    assert "0 of 0 trials done" in output
+    assert [trial_state(out / n) for n in names] == ["abandoned"] * 2 + ["new"] * 2
+    # Two seeds asked, under the authors' rule (not reached in 256 steps): the abandoned
+    # seeds are kept as they are, and seeds 2 and 3 run in their place.
+    assert main([*args, "--seeds", "2"]) == 0
+    output = capsys.readouterr().out
+    assert "2 of 2 trials done" in output and "abandoned by the restart rule" in output
+    assert [trial_state(out / n) for n in names] == ["abandoned"] * 2 + ["finished"] * 2
+    # The report leaves them out of the table and lists them; the export keeps their records.
+    assert report_main([str(out), "--out", str(tmp_path / "results")]) == 0
+    table = (tmp_path / "results" / "table1.md").read_text()
+    assert "| planar | cnn-gn | 2 (2) |" in table
+    assert "| planar | cnn-gn | 0 | 128 |" in table and "| planar | cnn-gn | 1 | 128 |" in table
+    assert export_main([str(out), str(tmp_path / "records")]) == 0
+    assert (tmp_path / "records" / names[0] / "abandoned.json").exists()
+    assert (tmp_path / "records" / names[3] / "eval.csv").exists()
+
+
+def test_a_replacement_seed_abandoned_before_is_replaced_in_turn(tmp_path, capsys):
+    """Regression: a rerun replaced abandoned seed 0 by seed 2, abandoned too, then by seed 2
+    again (the next seed was counted after the replacement), and gave the cell up."""
+    out = tmp_path / "grid"
+    settings = parse_settings([TINY[i + 1] for i, arg in enumerate(TINY) if arg == "--set"])
+    configs = trials([{"env": "planar", "model": "cnn-gn"}], seeds=3, steps=256, **settings)
+    for config in (configs[0], configs[2]):  # abandoned in an earlier session
+        run = RunFolder.create(config, out)
+        run.mark_abandoned({"step": 51_200, "encoder_loss": 0.9, "reason": "frozen"})
+    args = ["--env", "planar", "--models", "cnn-gn", "--seeds", "2", "--out", str(out), *TINY]
+    assert main(args) == 0
+    output = capsys.readouterr().out
+    assert output.count("seed2: abandoned") == 1 and "2 of 2 trials done" in output
+    states = [trial_state(out / f"planar-cnn-gn-table1-seed{s}") for s in range(4)]
+    assert states == ["abandoned", "finished", "abandoned", "finished"]
 
 
 def test_bad_grid_arguments(capsys):

@@ -299,6 +299,59 @@ def test_a_dead_worker_is_an_error_and_close_still_ends_the_others():
     assert not any(p.is_alive() for p in processes)
 
 
+@pytest.mark.parametrize(
+    ("after", "steps", "at"),
+    [(256, 768, 256), (257, 768, 512), (300, 512, 512)],  # the last: the budget's last update
+)
+def test_an_encoder_that_has_not_learned_abandons_the_run(tmp_path, capsys, after, steps, at):
+    """The authors' restart rule, judged after the update that passes ``abandon_steps``
+    (rollouts of 256 steps); a limit of 0 fails any encoder."""
+    rule = {"abandon_steps": after, "abandon_loss": 0.0}
+    config = tiny_config(model="cnn-gn", steps=steps, checkpoint_every=10_000, encoder=rule)
+    run = RunFolder.create(config, tmp_path)
+    summary = train(run)
+    assert (summary["status"], summary["steps"]) == ("abandoned", at)
+    record = run.abandoned
+    assert record == summary["abandoned"] and record["step"] == at
+    assert record["encoder_loss"] > 0 and "restarted such runs with a new seed" in record["reason"]
+    assert not run.finished and model_step(latest_checkpoint(run, config.n_envs)) == at
+    with pytest.raises(ValueError, match="was abandoned: the encoder's loss is still"):
+        train(run, resume=True)
+    assert main(["--resume", str(run.path)]) == 2
+    assert "remove" in capsys.readouterr().err
+
+
+def test_a_run_is_judged_once_and_only_an_encoder_is_judged(tmp_path):
+    rule = {"abandon_steps": 200, "abandon_loss": 0.0}
+    # Below the limit, or without an encoder, a run trains on past the rule's step to its end.
+    kept = trained_run(
+        tmp_path, model="cnn-gn", name="kept", steps=512, encoder={**rule, "abandon_loss": 1e9}
+    )
+    state = trained_run(tmp_path, model="mlp", name="state", steps=512, encoder=rule)
+    assert kept.finished and state.finished and not (kept.abandoned or state.abandoned)
+    # A resume does not judge again the update its checkpoint came after (at 256: past 200).
+    judged = trained_run(tmp_path, model="cnn-gn", name="judged", steps=256, encoder=rule)
+    assert judged.abandoned is not None
+    (judged.path / "abandoned.json").unlink()  # as the error says: train it on regardless
+    assert train(judged, resume=True, steps=512)["status"] == "finished"
+
+
+def test_an_abandon_loss_that_is_no_limit_is_refused():
+    for value in (float("nan"), -1.0, float("inf")):
+        with pytest.raises(ValueError, match=r"encoder\.abandon_loss must be a number >= 0"):
+            train_config(encoder={"abandon_loss": value})
+    data = json.loads(train_config().to_json())
+    with pytest.raises(ValueError, match="warn_loss is abandon_loss's old name"):
+        TrainConfig.from_dict({**data, "encoder": {"warn_loss": 1, "abandon_loss": 1}})
+
+
+def test_an_unreadable_abandoned_json_is_a_clear_error(tmp_path):
+    run = trained_run(tmp_path)
+    (run.path / "abandoned.json").write_text('{"reason": 3}')
+    with pytest.raises(ValueError, match="expected a JSON object with step, encoder_loss"):
+        train(run, resume=True)
+
+
 def test_an_env_that_cannot_be_made_leaves_no_worker_behind():
     before = set(multiprocessing.active_children())
     with pytest.raises(RuntimeError, match="env worker 1 died"):
@@ -609,3 +662,8 @@ def test_a_config_json_of_before_the_sub_configs_still_reads():
     then = task_config("iiwa", "50hz")  # and the 2D image normalisation
     then = then.replace(camera=dataclasses.replace(then.camera, pixel_mean=0.885, pixel_std=0.14))
     assert old.task == then != train_config("table1", env="iiwa").task
+    # The restart rule's settings were a warning's: encoder.warn_* (and flat encoder_warn_*).
+    assert (old.encoder.abandon_steps, old.encoder.abandon_loss) == (50_000, 0.5)
+    nested = Path("docs/results/table1/runs/iiwa-gn-table1-seed0/config.json")
+    assert "warn_loss" in nested.read_text()
+    assert TrainConfig.from_json(nested).encoder == train_config("table1").encoder

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -64,8 +63,7 @@ class EncoderPPO(PPO):
     ) -> None:
         self.encoder = encoder or EncoderConfig()
         self.update_threads = update_threads or os.cpu_count() or 1
-        self.encoder_loss: float | None = None
-        self._warned = False
+        self.encoder_loss: float | None = None  # the last update's (None before one)
         kwargs.setdefault("rollout_buffer_class", ImageFeatureRolloutBuffer)
         super().__init__(*args, **kwargs)
 
@@ -102,19 +100,6 @@ class EncoderPPO(PPO):
     def _train_encoder(self, frames, targets) -> None:
         self.encoder_loss = self.encoder_trainer.fit(frames, targets)
         self.logger.record("encoder/loss", self.encoder_loss)
-        if (
-            not self._warned
-            and self.num_timesteps >= self.encoder.warn_steps
-            and self.encoder_loss >= self.encoder.warn_loss
-        ):
-            self._warned = True
-            warnings.warn(
-                f"the encoder's loss is still {self.encoder_loss:.3f} (>= "
-                f"{self.encoder.warn_loss}) after {self.num_timesteps} steps: the authors "
-                "restarted such runs with a new seed",
-                RuntimeWarning,
-                stacklevel=2,
-            )
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "encoder_trainer", "encoder"]

@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
 from training.checkpoints import model_step, rng_states, save_checkpoint, save_model
+from training.config import EncoderConfig
 from training.console import say
 from training.run import RunFolder
 
@@ -112,6 +113,56 @@ class Checkpoints(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class AbandonFrozenEncoder(BaseCallback):
+    """The authors' restart rule: an encoder loss still above ``abandon_loss`` (or NaN) after
+    the update that passes ``abandon_steps`` abandons the run; training stops at the next step.
+
+    Checked once per update of this session: at the next rollout's start, before that step's
+    checkpoint (abandoned.json is written first, so a kill between the two never loses the
+    verdict), or at the end of training for the budget's last update. A resume does not judge
+    the update its checkpoint came after again.
+    """
+
+    def __init__(self, config: EncoderConfig, rollout: int, run: RunFolder) -> None:
+        super().__init__()
+        self.config, self.rollout, self.run = config, rollout, run
+        self.record: dict | None = None
+        self._judged = 0  # the update count last judged
+
+    def _on_training_start(self) -> None:
+        self._judged = self.model._n_updates
+
+    def _on_rollout_start(self) -> None:
+        self._judge()
+
+    def _on_training_end(self) -> None:
+        self._judge()
+
+    def _judge(self) -> None:
+        if self.record is not None or self.model._n_updates == self._judged:
+            return
+        self._judged = self.model._n_updates
+        loss, step, limit = self.model.encoder_loss, self.num_timesteps, self.config.abandon_loss
+        passes = step - self.rollout < self.config.abandon_steps <= step
+        if limit is None or loss is None or not passes or loss <= limit:
+            return
+        self.record = {
+            "step": step,
+            "encoder_loss": loss,
+            "abandon_steps": self.config.abandon_steps,
+            "abandon_loss": limit,
+            "reason": (
+                f"the encoder's loss is still {loss:.3f} (above {limit}) after {step:,} "
+                "steps: the authors restarted such runs with a new seed"
+            ),
+        }
+        self.run.mark_abandoned(self.record)
+        say(f"abandoned: {self.record['reason']}")
+
+    def _on_step(self) -> bool:
+        return self.record is None
 
 
 class StopOnSignal(BaseCallback):

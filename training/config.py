@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,13 +79,19 @@ class EncoderConfig:
     lr: float = 2.5e-4
     epochs: int = 2
     batch_size: int = 64
-    # Warn when the loss is still this high after this many steps (the authors restarted).
-    warn_steps: int = 50_000
-    warn_loss: float = 0.5
+    # The authors' restart rule: a run whose loss is still above ``abandon_loss`` after the
+    # update that passes ``abandon_steps`` is abandoned, and a grid runs the next seed in its
+    # place (docs/table1.md). None: never abandon.
+    abandon_steps: int = 50_000
+    abandon_loss: float | None = 0.5
 
     def __post_init__(self) -> None:
         check_fields(self)
-        _at_least_one(self, "epochs", "batch_size")
+        _at_least_one(self, "epochs", "batch_size", "abandon_steps")
+        if self.abandon_loss is not None and not 0 <= self.abandon_loss < math.inf:
+            raise ValueError(
+                f"encoder.abandon_loss must be a number >= 0, or none, got {self.abandon_loss}"
+            )
 
 
 @dataclass(frozen=True)
@@ -192,10 +199,12 @@ TASK_CHANGES_SINCE_FLAT = {
 
 
 def _upgrade(data: Any) -> Any:
-    """A config.json of before the sub-configs (flat PPO and encoder_* keys, no task) in today's
-    shape, with the task as it was then."""
-    if not isinstance(data, dict) or "ppo" in data:
+    """A config.json of an older shape in today's: before the sub-configs (flat PPO and
+    encoder_* keys, no task), with the task as it was then; the encoder's renamed keys."""
+    if not isinstance(data, dict):
         return data
+    if "ppo" in data:
+        return {**data, "encoder": _renamed(data["encoder"])} if "encoder" in data else data
     data = dict(data)
     env, preset = data.get("env"), data.get("preset", "paper")
     if "task" not in data and env in TASK_CHANGES_SINCE_FLAT and preset in ENV_PRESET:
@@ -208,11 +217,25 @@ def _upgrade(data: Any) -> Any:
         }
     ppo = {f.name: data.pop(f.name) for f in dataclasses.fields(PPOConfig) if f.name in data}
     encoder = {
-        f.name: data.pop(f"encoder_{f.name}")
-        for f in dataclasses.fields(EncoderConfig)
-        if f"encoder_{f.name}" in data
+        key.removeprefix("encoder_"): data.pop(key)
+        for key in list(data)
+        if key.startswith("encoder_")
     }
-    return {**data, "ppo": ppo, "encoder": encoder}
+    return {**data, "ppo": ppo, "encoder": _renamed(encoder)}
+
+
+# The restart rule's settings were a warning's before it was enforced (same values).
+ENCODER_RENAMED = {"warn_steps": "abandon_steps", "warn_loss": "abandon_loss"}
+
+
+def _renamed(encoder: Any) -> Any:
+    """The encoder's settings under today's names."""
+    if not isinstance(encoder, dict):
+        return encoder
+    both = [old for old, new in ENCODER_RENAMED.items() if old in encoder and new in encoder]
+    if both:
+        raise ValueError(f"encoder: {both[0]} is {ENCODER_RENAMED[both[0]]}'s old name; keep one")
+    return {ENCODER_RENAMED.get(key, key): value for key, value in encoder.items()}
 
 
 def _check(what: str, value: str, valid: tuple[str, ...]) -> None:

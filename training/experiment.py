@@ -6,12 +6,16 @@
 
 A local Ray is started by default; ``--address`` joins an existing cluster (every node needs
 graphreach installed). Rerunning skips finished trials and resumes interrupted ones; a failed
-trial is reported and the others go on. Then: ``python -m training.report OUT --out ...``.
+trial is reported and the others go on. An image trial whose encoder has not learned by 50k
+steps is abandoned, as the authors' were, and the cell's next seed runs in its place
+(``encoder.abandon_steps``, ``encoder.abandon_loss``; docs/table1.md).
+Then: ``python -m training.report OUT --out ...``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -19,7 +23,7 @@ import traceback
 from pathlib import Path
 
 from training.config import TRAIN_PRESETS, TrainConfig, parse_settings, train_config
-from training.run import CONFIG
+from training.run import ABANDONED, CONFIG, RunFolder
 
 ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
 IMAGE_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img")
@@ -80,9 +84,12 @@ def trials(variants: list[dict], seeds: int, steps: int, **settings) -> list[Tra
 
 
 def trial_state(run_dir: Path, steps: int | None = None) -> str:
-    """``new``, ``interrupted`` (resumable) or ``finished`` (at ``steps``, if given)."""
+    """``new``, ``interrupted`` (resumable), ``abandoned`` (the restart rule) or ``finished``
+    (at ``steps``, if given)."""
     if not (run_dir / CONFIG).exists():
         return "new"
+    if (run_dir / ABANDONED).exists():
+        return "abandoned"
     finished = (run_dir / "final_model.zip").exists()
     if finished and steps is not None:
         finished = TrainConfig.from_json(run_dir / CONFIG).steps >= steps
@@ -94,18 +101,24 @@ EXECUTION = ("steps", "workers", "update_threads")
 
 
 def other_settings(run: TrainConfig, config: TrainConfig) -> bool:
-    """Whether a run folder's trial is another experiment than ``config``'s (the camera's
-    settings do not matter to a model that does not see)."""
+    """Whether a run folder's trial is another experiment than ``config``'s. The restart rule
+    says which trials are kept, not what they are; the camera's and the encoder's settings do
+    not matter to a model that does not see."""
     same = {name: getattr(config, name) for name in EXECUTION}
+    rule = {
+        "abandon_steps": config.encoder.abandon_steps,
+        "abandon_loss": config.encoder.abandon_loss,
+    }
+    same["encoder"] = dataclasses.replace(run.encoder, **rule)
     if not config.camera:
         same["task"] = run.task.replace(camera=config.task.camera)
+        same["encoder"] = config.encoder
     return run.replace(**same) != config
 
 
 def run_trial(config_json: str, run_dir: str) -> dict:
     """One trial, in a Ray worker: a fresh run, or the continuation of an interrupted one."""
     from training.loop import train
-    from training.run import RunFolder
 
     config = TrainConfig.from_dict(json.loads(config_json))
     folder = Path(run_dir)
@@ -120,11 +133,62 @@ def run_trial(config_json: str, run_dir: str) -> dict:
 def run_grid(
     configs: list[TrainConfig], out: Path, cpus_per_trial: int, address: str | None
 ) -> dict[str, dict]:
-    """Run every trial not finished yet; return each trial's summary or error."""
+    """Run every trial not finished yet; return each trial's summary or error.
+
+    An abandoned trial (the authors' restart rule) is replaced by its cell's next seed, as
+    the authors restarted such runs; a cell that abandons more seeds than it asked for gives
+    up (its encoder does not learn): ``"CELL (cell)"``, status "failed", ``cell`` True. An
+    abandoned trial stays abandoned whatever the rule of a rerun.
+    """
     import ray
 
     results: dict[str, dict] = {}
-    pending = {}
+    pending: dict = {}
+    seeds: dict[str, list[int]] = {}
+    for config in configs:
+        seeds.setdefault(_cell(config), []).append(config.seed)
+    next_seed = {cell: max(cell_seeds) + 1 for cell, cell_seeds in seeds.items()}
+    abandoned = dict.fromkeys(seeds, 0)
+
+    def report(name: str, result: dict) -> None:
+        results[name] = result
+        print(f"{name}: {_describe(result)}", flush=True)
+
+    def replace(config: TrainConfig) -> None:
+        cell = _cell(config)
+        abandoned[cell] += 1
+        if abandoned[cell] > len(seeds[cell]):
+            error = (
+                f"{abandoned[cell]} seeds abandoned by the restart rule, more than the "
+                f"{len(seeds[cell])} asked for: the encoder does not learn here"
+            )
+            report(f"{cell} (cell)", {"status": "failed", "error": error, "cell": True})
+            return
+        seed = next_seed[cell]
+        next_seed[cell] += 1  # before submitting: an abandoned seed there is replaced at once
+        submit(config.replace(seed=seed))
+
+    def submit(config: TrainConfig) -> None:
+        run_dir = out / config.name
+        state = trial_state(run_dir, config.steps)
+        if state in ("finished", "abandoned"):
+            try:
+                other = other_settings(TrainConfig.from_json(run_dir / CONFIG), config)
+                record = _abandoned(run_dir) if state == "abandoned" else {}
+            except ValueError as error:  # an unreadable config.json or abandoned.json
+                report(config.name, {"status": "failed", "error": str(error)})
+                return
+            if other:
+                error = f"{run_dir} was run with other settings; remove it or use another --out"
+                report(config.name, {"status": "failed", "error": error})
+            elif state == "finished":
+                report(config.name, {"status": "skipped (finished)"})
+            else:
+                report(config.name, {"status": "abandoned", **record})
+                replace(config)
+            return
+        pending[remote.remote(config.to_json(), str(run_dir))] = config
+
     if address:
         ray.init(address=address)
     else:
@@ -139,34 +203,39 @@ def run_grid(
     try:
         remote = ray.remote(num_cpus=cpus_per_trial)(run_trial)
         for config in configs:
-            run_dir = out / config.name
-            if trial_state(run_dir, config.steps) == "finished":
-                if other_settings(TrainConfig.from_json(run_dir / CONFIG), config):
-                    error = f"{run_dir} was run with other settings; remove it or use another --out"
-                    results[config.name] = {"status": "failed", "error": error}
-                    print(f"{config.name}: {_describe(results[config.name])}", flush=True)
-                    continue
-                results[config.name] = {"status": "skipped (finished)"}
-                print(f"{config.name}: skipped (finished)", flush=True)
-                continue
-            pending[remote.remote(config.to_json(), str(run_dir))] = config.name
+            submit(config)
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
-            name = pending.pop(done[0])
+            config = pending.pop(done[0])
             try:
-                results[name] = ray.get(done[0])
+                result = ray.get(done[0])
             except Exception as error:  # a failed trial must not stop the others
-                results[name] = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
+                result = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
                 traceback.print_exception(error, file=sys.stderr)
-            print(f"{name}: {_describe(results[name])}", flush=True)
+            report(config.name, result)
+            if result.get("status") == "abandoned":
+                replace(config)
     finally:
         ray.shutdown()
     return results
 
 
+def _cell(config: TrainConfig) -> str:
+    """A trial's cell: its run folder's name without the seed."""
+    return config.name.removesuffix(f"-seed{config.seed}")
+
+
+def _abandoned(run_dir: Path) -> dict:
+    record = RunFolder(run_dir).abandoned
+    return {"steps": record["step"], "abandoned": record}
+
+
 def _describe(result: dict) -> str:
     if result.get("status") == "failed":
         return f"FAILED {result['error']}"
+    if result.get("status") == "abandoned":
+        reason = result["abandoned"]["reason"]
+        return f"abandoned at step {result['steps']:,}: {reason}"
     if result.get("eval_return") is None:
         return result["status"]
     return (
@@ -213,11 +282,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     results = run_grid(configs, args.out, args.cpus_per_trial, args.address)
-    failed = [name for name, r in results.items() if r.get("status") == "failed"]
-    print(f"{len(results) - len(failed)} of {len(results)} trials done; results in {args.out}")
+    failed = [n for n, r in results.items() if r.get("status") == "failed" and not r.get("cell")]
+    given_up = [n for n, r in results.items() if r.get("cell")]
+    dropped = [n for n, r in results.items() if r.get("status") == "abandoned"]
+    trials_run = len(results) - len(given_up) - len(dropped)
+    print(f"{trials_run - len(failed)} of {trials_run} trials done; results in {args.out}")
+    if dropped:
+        print(f"abandoned by the restart rule (the next seeds ran instead): {', '.join(dropped)}")
+    if given_up:
+        cells = ", ".join(n.removesuffix(" (cell)") for n in given_up)
+        print(f"given up: {cells} (more abandoned seeds than asked for)", file=sys.stderr)
     if failed:
         print(f"failed: {', '.join(failed)} (rerun to retry them)", file=sys.stderr)
-    return 1 if failed else 0
+    return 1 if failed or given_up else 0
 
 
 if __name__ == "__main__":

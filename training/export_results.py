@@ -2,8 +2,9 @@
 
     python -m training.export_results GRID_DIR docs/results/table1/runs [--all]
 
-For every run folder under GRID_DIR (finished ones; ``--all`` also unfinished ones, marked by
-their last step): config.json, eval.csv, the monitor CSVs and ``scalars.csv``, the TensorBoard
+For every run folder under GRID_DIR (finished and abandoned ones; ``--all`` also unfinished
+ones, marked by their last step): config.json, eval.csv, abandoned.json (if the restart rule
+abandoned it), the monitor CSVs and ``scalars.csv``, the TensorBoard
 scalars (encoder loss, entropy, value loss, learning rate, evaluation...) as one long table
 (tag, step, value).
 """
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from training.run import CONFIG, RunFolder, write_text_atomic
+from training.run import ABANDONED, CONFIG, RunFolder, write_text_atomic
 
 
 def scalars(run: RunFolder) -> pd.DataFrame:
@@ -49,8 +50,9 @@ def scalars(run: RunFolder) -> pd.DataFrame:
 def export(run: RunFolder, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(run.path / CONFIG, out / CONFIG)
-    if run.eval_log.exists():
-        shutil.copyfile(run.eval_log, out / "eval.csv")
+    for name in (run.eval_log.name, ABANDONED):
+        if (run.path / name).exists():
+            shutil.copyfile(run.path / name, out / name)
     for monitor in sorted((run.path / "monitor").glob("*.monitor.csv")):
         (out / "monitor").mkdir(exist_ok=True)
         shutil.copyfile(monitor, out / "monitor" / monitor.name)
@@ -69,10 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     for config in sorted(args.grid_dir.rglob(CONFIG)):
         try:
             run = RunFolder(config.parent)
+            abandoned = run.abandoned is not None
         except (ValueError, FileNotFoundError) as error:
             print(f"skipped {config.parent}: {error}", file=sys.stderr)
             continue
-        if not (run.finished or args.all):
+        if not (run.finished or abandoned or args.all):
             continue
         export(run, args.out / config.parent.relative_to(args.grid_dir))
         exported += 1

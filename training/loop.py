@@ -20,7 +20,13 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
 from training.algorithm import build_model
-from training.callbacks import Checkpoints, Evaluation, Progress, StopOnSignal
+from training.callbacks import (
+    AbandonFrozenEncoder,
+    Checkpoints,
+    Evaluation,
+    Progress,
+    StopOnSignal,
+)
 from training.checkpoints import (
     latest_checkpoint,
     load_model,
@@ -32,7 +38,7 @@ from training.checkpoints import (
 )
 from training.console import say
 from training.envs import make_vec_env
-from training.run import RunFolder, write_text_atomic
+from training.run import ABANDONED, RunFolder, write_text_atomic
 
 
 def planned_steps(steps: int, rollout: int) -> int:
@@ -53,8 +59,16 @@ def train(
     ``callbacks``: more SB3 callbacks, called after ours (signals, evaluation, checkpoints,
     progress). One that stops training leaves a checkpoint of its rollout's start, as a
     signal does, and the status "stopped".
+    An image model whose encoder fails the authors' restart rule (``encoder.abandon_*``) is
+    abandoned: abandoned.json says why, the status is "abandoned", and it is not resumed.
     """
     with run.lock():
+        abandoned = run.abandoned
+        if abandoned is not None:
+            raise ValueError(
+                f"{run.path} was abandoned: {abandoned['reason']}; train another seed (a grid "
+                f"does), or remove {run.path / ABANDONED} to train it on"
+            )
         if steps is not None and steps != run.config.steps:
             checkpoint = latest_checkpoint(run, run.config.n_envs)
             newest = model_step(checkpoint) if checkpoint is not None else 0
@@ -106,7 +120,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
                 save_model(model, run.final_model)
             return {"run": str(run.path), "steps": model.num_timesteps, "status": "finished"}
         evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run)
-        callbacks = [stop, evaluation, Checkpoints(config.checkpoint_every, run)]
+        abandon = AbandonFrozenEncoder(config.encoder, config.rollout, run)
+        callbacks = [stop, abandon, evaluation, Checkpoints(config.checkpoint_every, run)]
         callbacks += [Progress(total, evaluation), *extra]
         evaluated = {row["step"] for row in run.eval_rows()}
         if model.num_timesteps % config.eval_every == 0 and model.num_timesteps not in evaluated:
@@ -131,6 +146,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
         elapsed = time.monotonic() - start
         status = "interrupted" if stop.cut else "stopped" if cut else "finished"
+        if abandon.record is not None:  # (also if a signal came too: the verdict is written)
+            status = "abandoned"
         if status == "finished":
             if model.num_timesteps > evaluation.done_at:
                 evaluation.evaluate()
@@ -146,6 +163,7 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             "best_return": evaluation.best,
             "encoder_loss": model.encoder_loss,
             "signal": stop.received if stop.cut else None,
+            "abandoned": abandon.record,
         }
     finally:
         stop.restore_handlers()  # after the last saves: a signal during them is still ours

@@ -95,11 +95,14 @@ def _task_changes(config: TrainConfig) -> str:
 
 
 def find_runs(root: Path) -> list[Run]:
-    """Every readable run folder under ``root``; unreadable ones are named on stderr, skipped."""
+    """Every readable run folder under ``root`` but the abandoned ones (``abandoned_runs``);
+    unreadable ones are named on stderr, skipped."""
     runs = []
     for config_path in sorted(Path(root).rglob(CONFIG)):
         try:
             folder = RunFolder(config_path.parent)
+            if folder.abandoned is not None:
+                continue
             rows = folder.eval_rows()
         except (ValueError, FileNotFoundError) as error:
             print(f"skipped {config_path.parent}: {error}", file=sys.stderr)
@@ -126,6 +129,35 @@ def find_runs(root: Path) -> list[Run]:
     if not runs:
         raise FileNotFoundError(f"no run folders with evaluations under {root}")
     return runs
+
+
+def abandoned_runs(root: Path) -> pd.DataFrame:
+    """The runs under ``root`` that the restart rule abandoned: one row each, with why."""
+    rows = []
+    for config_path in sorted(Path(root).rglob(CONFIG)):
+        try:
+            folder = RunFolder(config_path.parent)
+            record = folder.abandoned
+        except (ValueError, FileNotFoundError):
+            continue  # find_runs names it
+        if record is not None:
+            config = folder.config
+            rows.append(
+                {
+                    "task": config.task.name,
+                    "model": label_of(config),
+                    "seed": config.seed,
+                    "step": record["step"],
+                    "encoder_loss": record["encoder_loss"],
+                    "abandon_steps": record.get("abandon_steps"),
+                    "abandon_loss": record.get("abandon_loss"),
+                    "reason": record["reason"],
+                    "run": str(folder.path),
+                }
+            )
+    columns = ["task", "model", "seed", "step", "encoder_loss", "abandon_steps", "abandon_loss"]
+    columns += ["reason", "run"]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def _reference(config: TrainConfig, path: Path) -> float:
@@ -275,6 +307,23 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
             f"{ci} | {row.success_mean:.0%} | {row.scripted_reach:.1f} | {row.threshold:g} | "
             f"{reach} |"
         )
+    return "\n".join(lines) + "\n"
+
+
+def abandoned_markdown(abandoned: pd.DataFrame) -> str:
+    """The seeds the restart rule abandoned (not in the table: the next seed ran instead)."""
+    lines = [
+        "\nAbandoned seeds (the authors' restart rule: an encoder loss above the limit after "
+        "the update that passes the rule's step; the cell's next seed ran instead, and these "
+        "are not in the table): " + ("none." if abandoned.empty else ""),
+    ]
+    if not abandoned.empty:
+        lines += ["", "| task | model | seed | step | encoder loss | limit |", "|" + "---|" * 6]
+        lines += [
+            f"| {r.task} | {r.model} | {r.seed} | {r.step:,} | {r.encoder_loss:.3f} | "
+            f"{r.abandon_loss} after {r.abandon_steps} steps |"
+            for r in abandoned.itertuples()
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -533,10 +582,15 @@ def report(root: Path, out: Path, window: int, threshold: float | None, iqm: boo
     runs = find_runs(root)
     out.mkdir(parents=True, exist_ok=True)
     summary = table(runs, window, threshold)
+    abandoned = abandoned_runs(root)
     write_text_atomic(out / "table1.csv", summary.to_csv(index=False))
+    write_text_atomic(out / "abandoned.csv", abandoned.to_csv(index=False))
     write_text_atomic(
         out / "table1.md",
-        markdown(summary, window) + "\nBeside the paper:\n\n" + paper_comparison(summary),
+        markdown(summary, window)
+        + "\nBeside the paper:\n\n"
+        + paper_comparison(summary)
+        + abandoned_markdown(abandoned),
     )
     verdicts = findings(runs, window)
     write_text_atomic(out / "findings.csv", verdicts.to_csv(index=False))
@@ -570,7 +624,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(markdown(summary, args.window))
-    print(f"wrote {args.out}/table1.md, table1.csv, findings.md, findings.csv, curves_*.png/svg")
+    print(
+        f"wrote {args.out}/table1.md, table1.csv, abandoned.csv, findings.md, findings.csv, "
+        "curves_*.png/svg"
+    )
     return 0
 
 

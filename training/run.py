@@ -7,6 +7,7 @@ Layout (docs/run_folders.md):
   tb/                  TensorBoard event files
   checkpoints/step_S.zip + step_S.rng.json   model (SB3 zip) and RNG states (JSON)
   best_model.zip, final_model.zip
+  abandoned.json       why the run was abandoned (the restart rule), if it was
   .lock                held by the process training in the folder
 
 Nothing here unpickles: configs and RNG states are JSON, models are loaded by rebuilding the
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import re
 import tempfile
@@ -29,6 +31,7 @@ from filelock import FileLock, Timeout
 from training.config import TrainConfig
 
 CONFIG = "config.json"
+ABANDONED = "abandoned.json"
 EVAL_FIELDS = ("step", "mean_return", "std_return", "mean_length", "success_rate")
 _STEP = re.compile(r"^step_(\d+)\.zip$")
 # The subfolders a run writes into: never through a symbolic link (a shared folder's link
@@ -139,6 +142,29 @@ class RunFolder:
     @property
     def finished(self) -> bool:
         return self.final_model.exists()
+
+    @property
+    def abandoned(self) -> dict | None:
+        """Why the run was abandoned (abandoned.json: step, encoder_loss, reason, and the
+        rule's abandon_steps and abandon_loss); None if it was not."""
+        path = self.path / ABANDONED
+        if not path.exists() and not path.is_symlink():
+            return None
+        if path.is_symlink() or not path.is_file():
+            raise ValueError(f"{path} is not a plain file")
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise ValueError(f"cannot read {path}: {error}") from error
+        kinds = {"step": (int,), "encoder_loss": (int, float), "reason": (str,)}
+        if not isinstance(record, dict) or not all(
+            type(record.get(key)) in kind for key, kind in kinds.items()
+        ):
+            raise ValueError(f"{path}: expected a JSON object with {', '.join(kinds)}")
+        return record
+
+    def mark_abandoned(self, record: dict) -> None:
+        write_text_atomic(self.path / ABANDONED, json.dumps(record, indent=2) + "\n")
 
     def monitor_file(self) -> Path:
         """The monitor CSV of a new session: numbered after the highest one there."""

@@ -129,6 +129,15 @@ def main(argv: list[str] | None = None) -> int:
             f"rollout was dropped: it trained nothing); continue: {hint}"
         )
         return 128 + summary["signal"]
+    if summary["status"] == "abandoned":
+        say(
+            f"abandoned: {summary['run']} at step {summary['steps']:,}: "
+            f"{summary['abandoned']['reason']}. Start another seed (--seed "
+            f"{run.config.seed + 1}), or keep training such runs with "
+            "--set encoder.abandon_loss=none",
+            sys.stderr,
+        )
+        return 1
     line = f"{summary['status']}: {summary['run']} at step {summary['steps']:,}"
     if summary.get("eval_return") is not None:
         line += (
