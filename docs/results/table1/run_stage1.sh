@@ -3,8 +3,9 @@
 # CNN-GN pilot per task, and the paper-preset GN runs (2 seeds a task), all at 1M steps.
 # Two lanes on one Ray head of 2 CPUs, one trial per lane at a time, one CPU each (with one
 # update thread apiece, two trials run at about 0.9x of one alone: BENCHMARKS.md, contention):
-#   lane A: the CNN-GN pilots (iiwa first), about 4 hours each;
-#   lane B: the state cells' seeds, seed by seed, then the paper-preset GN runs.
+#   lane A: the iiwa CNN-GN pilot (about 4 hours), then the paper-preset GN runs (about 3);
+#   lane B: the state cells' seeds, seed by seed, then the planar CNN-GN pilot (about 4.5).
+# (Balanced for what was left after session 5: before, lane B ran out of work hours before A.)
 # Each command names exactly one unfinished trial (--seeds N runs seeds 0..N-1 and skips the
 # finished ones), so the lanes never share a trial. Run it from inside the frozen checkout
 # (Python imports `training` from the working directory; the head's workers run PYTHON's venv).
@@ -24,7 +25,7 @@ one() {
 }
 lane_a() {
   one table1 iiwa cnn-gn 1
-  one table1 planar cnn-gn 1
+  for env in planar iiwa; do for n in 1 2; do one paper "$env" gn "$n"; done; done
 }
 lane_b() {
   for n in 4 5; do  # seeds 3 and 4 (seeds 0-2 of every cell finished in sessions 2-4)
@@ -33,7 +34,7 @@ lane_b() {
       one table1 "$env" "$model" "$n"
     done
   done
-  for env in planar iiwa; do for n in 1 2; do one paper "$env" gn "$n"; done; done
+  one table1 planar cnn-gn 1
 }
 lane_a &
 sleep 60  # lane A's trial takes its CPU first
