@@ -52,7 +52,11 @@ class ImageEncoder(nn.Module):
 
     def predict_target(self, images: th.Tensor) -> th.Tensor:
         """The normalised target (x, y) in [-1, 1]^2 predicted from the images."""
-        return th.tanh(self.head_out(F.relu(self.head_hidden(self.features(images)))))
+        return self.head(self.features(images))
+
+    def head(self, features: th.Tensor) -> th.Tensor:
+        """The normalised target predicted from image features."""
+        return th.tanh(self.head_out(F.relu(self.head_hidden(features))))
 
     def loss(self, images: th.Tensor, targets: th.Tensor) -> th.Tensor:
         """Mean squared error of the predicted normalised target."""

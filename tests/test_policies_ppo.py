@@ -112,6 +112,9 @@ def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
     collected = buffer.collected_features()
     np.testing.assert_allclose(collected, expected, atol=1e-5)
     assert th.equal(buffer._features, collected)
+    # The encoder's loss on these frames before its fit (most targets new to it).
+    with th.no_grad():
+        assert model.encoder_loss_before_fit == pytest.approx(float(before.loss(frames, targets)))
 
 
 class _ForwardOnOtherFrames(BaseCallback):

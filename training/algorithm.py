@@ -7,6 +7,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch as th
+import torch.nn.functional as F
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -64,6 +65,9 @@ class EncoderPPO(PPO):
         self.encoder = encoder or EncoderConfig()
         self.update_threads = update_threads or os.cpu_count() or 1
         self.encoder_loss: float | None = None  # the last update's (None before one)
+        # The same on the rollout's frames before the encoder was fitted to them: most of its
+        # targets are new to it, so this is the error the policy acted with.
+        self.encoder_loss_before_fit: float | None = None
         kwargs.setdefault("rollout_buffer_class", ImageFeatureRolloutBuffer)
         super().__init__(*args, **kwargs)
 
@@ -94,12 +98,13 @@ class EncoderPPO(PPO):
             if features is None:
                 features = self.policy.image_features(frames)
             self.rollout_buffer.use_features(features)
+            with th.no_grad():
+                before = self.policy.encoder.head(features)
+                self.encoder_loss_before_fit = float(F.mse_loss(before, targets.float()))
+            self.logger.record("encoder/loss_before_fit", self.encoder_loss_before_fit)
             super().train()
-            self._train_encoder(frames, targets)
-
-    def _train_encoder(self, frames, targets) -> None:
-        self.encoder_loss = self.encoder_trainer.fit(frames, targets)
-        self.logger.record("encoder/loss", self.encoder_loss)
+            self.encoder_loss = self.encoder_trainer.fit(frames, targets)
+            self.logger.record("encoder/loss", self.encoder_loss)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "encoder_trainer", "encoder"]

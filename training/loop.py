@@ -162,6 +162,7 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             "success_rate": last.get("success_rate"),
             "best_return": evaluation.best,
             "encoder_loss": model.encoder_loss,
+            "encoder_loss_before_fit": model.encoder_loss_before_fit,
             "signal": stop.received if stop.cut else None,
             "abandoned": abandon.record,
         }
