@@ -15,7 +15,9 @@ import platform
 import time
 from pathlib import Path
 
-import torch._dynamo  # noqa: F401  (before any rendering; see training/train.py)
+# Before any rendering: with a CUDA build of torch, importing triton after VTK has rendered
+# crashes the process (PPO's optimiser may import it).
+import torch._dynamo  # noqa: F401
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from training.algorithm import EncoderPPO, build_model

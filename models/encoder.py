@@ -60,7 +60,11 @@ class ImageEncoder(nn.Module):
 
     def loss(self, images: th.Tensor, targets: th.Tensor) -> th.Tensor:
         """Mean squared error of the predicted normalised target."""
-        return F.mse_loss(self.predict_target(images), targets.float())
+        return self.feature_loss(self.features(images), targets)
+
+    def feature_loss(self, features: th.Tensor, targets: th.Tensor) -> th.Tensor:
+        """The same from the images' features."""
+        return F.mse_loss(self.head(features), targets.float())
 
     forward = features
 
@@ -85,11 +89,12 @@ class EncoderTrainer:
         self.epochs = epochs
         self.batch_size = batch_size
 
-    def fit(self, images: th.Tensor, targets: th.Tensor, generator: th.Generator | None = None):
-        """Train on (images, normalised targets); return the mean loss of the last epoch."""
+    def fit(self, images: th.Tensor, targets: th.Tensor) -> float:
+        """Train on (images, normalised targets); return the mean minibatch loss of the last
+        epoch (in-sample: over frames it was just fitted to)."""
         n = len(images)
         for _ in range(self.epochs):
-            order = th.randperm(n, generator=generator)
+            order = th.randperm(n)
             total = 0.0
             for start in range(0, n, self.batch_size):
                 batch = order[start : start + self.batch_size]

@@ -138,7 +138,8 @@ def test_a_replacement_seed_abandoned_before_is_replaced_in_turn(tmp_path, capsy
     configs = trials([{"env": "planar", "model": "cnn-gn"}], seeds=3, steps=256, **settings)
     for config in (configs[0], configs[2]):  # abandoned in an earlier session
         run = RunFolder.create(config, out)
-        run.mark_abandoned({"step": 51_200, "encoder_loss": 0.9, "reason": "frozen"})
+        record = {"step": 51_200, "encoder_loss": 0.9, "abandon_steps": 50_000}
+        run.mark_abandoned({**record, "abandon_loss": 0.5, "reason": "frozen"})
     args = ["--env", "planar", "--models", "cnn-gn", "--seeds", "2", "--out", str(out), *TINY]
     assert main(args) == 0
     output = capsys.readouterr().out

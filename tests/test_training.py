@@ -347,8 +347,8 @@ def test_an_abandon_loss_that_is_no_limit_is_refused():
 
 def test_an_unreadable_abandoned_json_is_a_clear_error(tmp_path):
     run = trained_run(tmp_path)
-    (run.path / "abandoned.json").write_text('{"reason": 3}')
-    with pytest.raises(ValueError, match="expected a JSON object with step, encoder_loss"):
+    (run.path / "abandoned.json").write_text('{"step": 3, "encoder_loss": true}')
+    with pytest.raises(ValueError, match="encoder_loss is missing or not of type float or int"):
         train(run, resume=True)
 
 

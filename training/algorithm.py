@@ -7,7 +7,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch as th
-import torch.nn.functional as F
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -45,7 +44,7 @@ class EncoderPPO(PPO):
     """PPO whose policy's image encoder is trained apart, after each update, on the rollout.
 
     The rollout buffer hands PPO the encoder's features of its frames, those computed while
-    collecting (the encoder is fixed until the rollout's end); then ``encoder_epochs`` of Adam
+    collecting (the encoder is fixed until the rollout's end); then ``encoder.epochs`` of Adam
     on MSE(predicted, true normalised target) over the same frames. Without images (the
     full-state models) this is plain PPO.
 
@@ -64,7 +63,9 @@ class EncoderPPO(PPO):
     ) -> None:
         self.encoder = encoder or EncoderConfig()
         self.update_threads = update_threads or os.cpu_count() or 1
-        self.encoder_loss: float | None = None  # the last update's (None before one)
+        # The last update's encoder loss (its fit's last epoch; None before one) and its step.
+        self.encoder_loss: float | None = None
+        self.encoder_loss_step: int | None = None
         # The same on the rollout's frames before the encoder was fitted to them: most of its
         # targets are new to it, so this is the error the policy acted with.
         self.encoder_loss_before_fit: float | None = None
@@ -99,11 +100,12 @@ class EncoderPPO(PPO):
                 features = self.policy.image_features(frames)
             self.rollout_buffer.use_features(features)
             with th.no_grad():
-                before = self.policy.encoder.head(features)
-                self.encoder_loss_before_fit = float(F.mse_loss(before, targets.float()))
+                before = self.policy.encoder.feature_loss(features, targets)
+            self.encoder_loss_before_fit = float(before)
             self.logger.record("encoder/loss_before_fit", self.encoder_loss_before_fit)
             super().train()
             self.encoder_loss = self.encoder_trainer.fit(frames, targets)
+            self.encoder_loss_step = self.num_timesteps
             self.logger.record("encoder/loss", self.encoder_loss)
 
     def _excluded_save_params(self) -> list[str]:

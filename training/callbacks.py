@@ -1,7 +1,8 @@
-"""Training callbacks: evaluation, checkpoints, signals, and progress."""
+"""Training callbacks: evaluation, checkpoints, the restart rule, signals, and progress."""
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -119,20 +120,21 @@ class AbandonFrozenEncoder(BaseCallback):
     """The authors' restart rule: an encoder loss still above ``abandon_loss`` (or NaN) after
     the update that passes ``abandon_steps`` abandons the run; training stops at the next step.
 
-    Checked once per update of this session: at the next rollout's start, before that step's
-    checkpoint (abandoned.json is written first, so a kill between the two never loses the
-    verdict), or at the end of training for the budget's last update. A resume does not judge
-    the update its checkpoint came after again.
+    The loss judged is the update's own (``EncoderPPO.encoder_loss``: its fit's last epoch, on
+    the rollout's frames), as the authors' was. Each update of this session is judged once: at
+    the next rollout's start, before that step's checkpoint (abandoned.json is written first, so
+    a kill between the two never loses the verdict), or at the end of training for the budget's
+    last update. A resume does not judge the update its checkpoint came after again.
     """
 
     def __init__(self, config: EncoderConfig, rollout: int, run: RunFolder) -> None:
         super().__init__()
         self.config, self.rollout, self.run = config, rollout, run
         self.record: dict | None = None
-        self._judged = 0  # the update count last judged
+        self._judged: int | None = None  # the step of the update last judged
 
     def _on_training_start(self) -> None:
-        self._judged = self.model._n_updates
+        self._judged = self.model.encoder_loss_step
 
     def _on_rollout_start(self) -> None:
         self._judge()
@@ -141,16 +143,17 @@ class AbandonFrozenEncoder(BaseCallback):
         self._judge()
 
     def _judge(self) -> None:
-        if self.record is not None or self.model._n_updates == self._judged:
+        step = self.model.encoder_loss_step
+        if self.record is not None or step is None or step == self._judged:
             return
-        self._judged = self.model._n_updates
-        loss, step, limit = self.model.encoder_loss, self.num_timesteps, self.config.abandon_loss
+        self._judged = step
+        loss, limit = self.model.encoder_loss, self.config.abandon_loss
         passes = step - self.rollout < self.config.abandon_steps <= step
-        if limit is None or loss is None or not passes or loss <= limit:
+        if limit is None or not passes or loss <= limit:
             return
         self.record = {
             "step": step,
-            "encoder_loss": loss,
+            "encoder_loss": loss if math.isfinite(loss) else None,
             "abandon_steps": self.config.abandon_steps,
             "abandon_loss": limit,
             "reason": (

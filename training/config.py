@@ -154,8 +154,8 @@ class TrainConfig:
         return self.n_envs * self.ppo.n_steps
 
     @property
-    def name(self) -> str:
-        """The default run folder name."""
+    def cell(self) -> str:
+        """What the trial is, without its seed: task, model, ablations and preset."""
         parts = [self.task.name, self.model]
         if self.input_models is False:
             parts.append("no-input-models")
@@ -163,7 +163,12 @@ class TrainConfig:
             parts.append(f"{self.node_actions}-node-actions")
         if self.preset != "paper":
             parts.append(self.preset)
-        return "-".join([*parts, f"seed{self.seed}"])
+        return "-".join(parts)
+
+    @property
+    def name(self) -> str:
+        """The default run folder name: the cell and the seed."""
+        return f"{self.cell}-seed{self.seed}"
 
     def replace(self, **changes) -> TrainConfig:
         if {"env", "preset"} & set(changes) and "task" not in changes:

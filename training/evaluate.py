@@ -148,7 +148,10 @@ def evaluate(
 ) -> dict:
     import imageio.v3 as iio
     import pyarrow.parquet as pq
-    import torch._dynamo  # noqa: F401  (before any rendering; see training/algorithm.py)
+
+    # Before any rendering: with a CUDA build of torch, importing triton after VTK has rendered
+    # crashes the process, and the policy's loading may import it.
+    import torch._dynamo  # noqa: F401
     from tqdm import tqdm
 
     from diagrams import build_reach_diagram

@@ -144,20 +144,24 @@ def run_grid(
 
     results: dict[str, dict] = {}
     pending: dict = {}
-    seeds: dict[str, list[int]] = {}
+    seeds: dict[str, list[int]] = {}  # each cell's seeds asked for
     for config in configs:
-        seeds.setdefault(_cell(config), []).append(config.seed)
+        seeds.setdefault(config.cell, []).append(config.seed)
     next_seed = {cell: max(cell_seeds) + 1 for cell, cell_seeds in seeds.items()}
-    abandoned = dict.fromkeys(seeds, 0)
+    abandoned = dict.fromkeys(seeds, 0)  # seeds abandoned so far, per cell
+    given_up: set[str] = set()
 
     def report(name: str, result: dict) -> None:
         results[name] = result
         print(f"{name}: {_describe(result)}", flush=True)
 
     def replace(config: TrainConfig) -> None:
-        cell = _cell(config)
+        cell = config.cell
+        if cell in given_up:
+            return
         abandoned[cell] += 1
         if abandoned[cell] > len(seeds[cell]):
+            given_up.add(cell)
             error = (
                 f"{abandoned[cell]} seeds abandoned by the restart rule, more than the "
                 f"{len(seeds[cell])} asked for: the encoder does not learn here"
@@ -170,24 +174,24 @@ def run_grid(
 
     def submit(config: TrainConfig) -> None:
         run_dir = out / config.name
-        state = trial_state(run_dir, config.steps)
-        if state in ("finished", "abandoned"):
-            try:
+        try:
+            state = trial_state(run_dir, config.steps)
+            if state in ("finished", "abandoned"):
                 other = other_settings(TrainConfig.from_json(run_dir / CONFIG), config)
                 record = _abandoned(run_dir) if state == "abandoned" else {}
-            except ValueError as error:  # an unreadable config.json or abandoned.json
-                report(config.name, {"status": "failed", "error": str(error)})
-                return
-            if other:
-                error = f"{run_dir} was run with other settings; remove it or use another --out"
-                report(config.name, {"status": "failed", "error": error})
-            elif state == "finished":
-                report(config.name, {"status": "skipped (finished)"})
-            else:
-                report(config.name, {"status": "abandoned", **record})
-                replace(config)
+        except (ValueError, FileNotFoundError) as error:  # an unreadable run folder
+            report(config.name, {"status": "failed", "error": str(error)})
             return
-        pending[remote.remote(config.to_json(), str(run_dir))] = config
+        if state not in ("finished", "abandoned"):
+            pending[remote.remote(config.to_json(), str(run_dir))] = config
+        elif other:
+            error = f"{run_dir} was run with other settings; remove it or use another --out"
+            report(config.name, {"status": "failed", "error": error})
+        elif state == "finished":
+            report(config.name, {"status": "skipped (finished)"})
+        else:
+            report(config.name, {"status": "abandoned", **record})
+            replace(config)
 
     if address:
         ray.init(address=address)
@@ -218,11 +222,6 @@ def run_grid(
     finally:
         ray.shutdown()
     return results
-
-
-def _cell(config: TrainConfig) -> str:
-    """A trial's cell: its run folder's name without the seed."""
-    return config.name.removesuffix(f"-seed{config.seed}")
 
 
 def _abandoned(run_dir: Path) -> dict:

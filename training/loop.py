@@ -56,9 +56,9 @@ def train(
 
     ``steps``: a new budget for a resumed run (train on to it), set under the lock; not below
     the run's newest checkpoint.
-    ``callbacks``: more SB3 callbacks, called after ours (signals, evaluation, checkpoints,
-    progress). One that stops training leaves a checkpoint of its rollout's start, as a
-    signal does, and the status "stopped".
+    ``callbacks``: more SB3 callbacks, called after ours (signals, the restart rule,
+    evaluation, checkpoints, progress). One that stops training leaves a checkpoint of its
+    rollout's start, as a signal does, and the status "stopped".
     An image model whose encoder fails the authors' restart rule (``encoder.abandon_*``) is
     abandoned: abandoned.json says why, the status is "abandoned", and it is not resumed.
     """

@@ -149,8 +149,8 @@ def abandoned_runs(root: Path) -> pd.DataFrame:
                     "seed": config.seed,
                     "step": record["step"],
                     "encoder_loss": record["encoder_loss"],
-                    "abandon_steps": record.get("abandon_steps"),
-                    "abandon_loss": record.get("abandon_loss"),
+                    "abandon_steps": record["abandon_steps"],
+                    "abandon_loss": record["abandon_loss"],
                     "reason": record["reason"],
                     "run": str(folder.path),
                 }
@@ -320,11 +320,15 @@ def abandoned_markdown(abandoned: pd.DataFrame) -> str:
     if not abandoned.empty:
         lines += ["", "| task | model | seed | step | encoder loss | limit |", "|" + "---|" * 6]
         lines += [
-            f"| {r.task} | {r.model} | {r.seed} | {r.step:,} | {r.encoder_loss:.3f} | "
-            f"{r.abandon_loss} after {r.abandon_steps} steps |"
+            f"| {r.task} | {r.model} | {r.seed} | {r.step:,} | {_loss(r.encoder_loss)} | "
+            f"{r.abandon_loss} after {r.abandon_steps:,} steps |"
             for r in abandoned.itertuples()
         ]
     return "\n".join(lines) + "\n"
+
+
+def _loss(value: float | None) -> str:
+    return "NaN" if value is None or np.isnan(value) else f"{value:.3f}"
 
 
 def paper_comparison(summary: pd.DataFrame) -> str:

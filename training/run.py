@@ -11,7 +11,8 @@ Layout (docs/run_folders.md):
   .lock                held by the process training in the folder
 
 Nothing here unpickles: configs and RNG states are JSON, models are loaded by rebuilding the
-policy from config.json and reading the zip's tensors with ``weights_only`` (``training.models``).
+policy from config.json and reading the zip's tensors with ``weights_only``
+(``training.checkpoints``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,14 @@ from training.config import TrainConfig
 
 CONFIG = "config.json"
 ABANDONED = "abandoned.json"
+# abandoned.json's keys and their JSON types (a NaN loss is null).
+ABANDONED_KEYS = {
+    "step": (int,),
+    "encoder_loss": (float, int, type(None)),
+    "abandon_steps": (int,),
+    "abandon_loss": (float, int),
+    "reason": (str,),
+}
 EVAL_FIELDS = ("step", "mean_return", "std_return", "mean_length", "success_rate")
 _STEP = re.compile(r"^step_(\d+)\.zip$")
 # The subfolders a run writes into: never through a symbolic link (a shared folder's link
@@ -145,8 +154,7 @@ class RunFolder:
 
     @property
     def abandoned(self) -> dict | None:
-        """Why the run was abandoned (abandoned.json: step, encoder_loss, reason, and the
-        rule's abandon_steps and abandon_loss); None if it was not."""
+        """Why the run was abandoned (abandoned.json, ``ABANDONED_KEYS``); None if it was not."""
         path = self.path / ABANDONED
         if not path.exists() and not path.is_symlink():
             return None
@@ -156,15 +164,18 @@ class RunFolder:
             record = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError, UnicodeDecodeError) as error:
             raise ValueError(f"cannot read {path}: {error}") from error
-        kinds = {"step": (int,), "encoder_loss": (int, float), "reason": (str,)}
-        if not isinstance(record, dict) or not all(
-            type(record.get(key)) in kind for key, kind in kinds.items()
-        ):
-            raise ValueError(f"{path}: expected a JSON object with {', '.join(kinds)}")
+        if not isinstance(record, dict):
+            raise ValueError(f"{path}: expected a JSON object")
+        for key, kinds in ABANDONED_KEYS.items():
+            if type(record.get(key)) not in kinds:
+                names = " or ".join(kind.__name__ for kind in kinds)
+                raise ValueError(f"{path}: {key} is missing or not of type {names}")
         return record
 
     def mark_abandoned(self, record: dict) -> None:
-        write_text_atomic(self.path / ABANDONED, json.dumps(record, indent=2) + "\n")
+        """Write abandoned.json (strict JSON: a loss that is not finite is null)."""
+        text = json.dumps(record, indent=2, allow_nan=False)
+        write_text_atomic(self.path / ABANDONED, text + "\n")
 
     def monitor_file(self) -> Path:
         """The monitor CSV of a new session: numbered after the highest one there."""
