@@ -25,6 +25,20 @@ def test_finished_runs_are_exported_without_checkpoints(tmp_path, capsys):
     assert {"train/entropy_loss", "train/learning_rate"} <= tags
 
 
+def test_a_symlinked_record_is_not_exported(tmp_path, capsys):
+    """A shared run folder's eval.csv that links elsewhere would copy that file into git."""
+    grid = tmp_path / "grid"
+    run = trained_run(grid, "linked")
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not a record")
+    run.eval_log.unlink()
+    run.eval_log.symlink_to(secret)
+    assert main([str(grid), str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "exported 0 runs" in captured.out and "eval.csv is not a plain file" in captured.err
+    assert not (tmp_path / "out" / "linked").exists()
+
+
 @pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="no git")
 def test_git_keeps_the_exported_records():
     # A top-level "runs/" rule once matched docs/results/table1/runs/ too: no record landed.

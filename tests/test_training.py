@@ -410,6 +410,14 @@ def test_a_pickle_in_a_run_folder_executes_nothing(tmp_path, capsys):
             archive.writestr(name, content)
     assert evaluate_main([str(run.path), "--episodes", "1"]) == 0
     assert not marker.exists()
+    # Its weights file a pickle: refused by torch's weights-only loader, with a clear error.
+    entries["policy.pth"] = payload
+    with zipfile.ZipFile(best, "w") as archive:
+        for name, content in entries.items():
+            archive.writestr(name, content)
+    assert evaluate_main([str(run.path), "--episodes", "1"]) == 2
+    assert "best_model.zip" in capsys.readouterr().err
+    assert not marker.exists()
 
 
 def test_a_best_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):

@@ -22,16 +22,19 @@ import sys
 import traceback
 from pathlib import Path
 
+from models.variants import VARIANTS
 from training.config import TRAIN_PRESETS, TrainConfig, parse_settings, train_config
 from training.run import ABANDONED, CONFIG, RunFolder
 
-ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
-IMAGE_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img")
-STATE_MODELS = ("gn", "mlp")
+ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")  # Table 1's columns
+IMAGE_MODELS = tuple(m for m in ALL_MODELS if VARIANTS[m].uses_images)
+STATE_MODELS = tuple(m for m in ALL_MODELS if not VARIANTS[m].uses_images)
 TASKS = ("planar", "iiwa")
 
 
-def _cells(models, tasks=TASKS, preset: str = "table1", **options) -> list[dict]:
+def _cells(
+    models: tuple[str, ...], tasks: tuple[str, ...] = TASKS, preset: str = "table1", **options
+) -> list[dict]:
     return [
         {"env": env, "model": model, "preset": preset, **options}
         for model in models
@@ -248,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--grid", choices=sorted(GRIDS), help="a named grid of the paper")
-    parser.add_argument("--env", choices=("planar", "iiwa"))
+    parser.add_argument("--env", choices=TASKS)
     parser.add_argument("--models", help="comma-separated, e.g. cnn-gn,gn")
     parser.add_argument("--preset", choices=TRAIN_PRESETS, default="table1", help="with --models")
     parser.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")

@@ -48,14 +48,16 @@ def scalars(run: RunFolder) -> pd.DataFrame:
 
 
 def export(run: RunFolder, out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(run.path / CONFIG, out / CONFIG)
-    for name in (run.eval_log.name, ABANDONED):
-        if (run.path / name).exists():
-            shutil.copyfile(run.path / name, out / name)
-    for monitor in sorted((run.path / "monitor").glob("*.monitor.csv")):
-        (out / "monitor").mkdir(exist_ok=True)
-        shutil.copyfile(monitor, out / "monitor" / monitor.name)
+    """Copy the run's records to ``out``; a symbolic link among them (which could point
+    anywhere) is a ValueError, before anything is written."""
+    names = [CONFIG, *(n for n in (run.eval_log.name, ABANDONED) if (run.path / n).exists())]
+    names += [f"monitor/{p.name}" for p in sorted((run.path / "monitor").glob("*.monitor.csv"))]
+    for name in names:
+        if (run.path / name).is_symlink() or not (run.path / name).is_file():
+            raise ValueError(f"{run.path / name} is not a plain file: not exported")
+    for name in names:
+        (out / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(run.path / name, out / name)
     write_text_atomic(out / "scalars.csv", scalars(run).to_csv(index=False))
 
 
@@ -77,7 +79,11 @@ def main(argv: list[str] | None = None) -> int:
             continue
         if not (run.finished or abandoned or args.all):
             continue
-        export(run, args.out / config.parent.relative_to(args.grid_dir))
+        try:
+            export(run, args.out / config.parent.relative_to(args.grid_dir))
+        except ValueError as error:
+            print(f"skipped {config.parent}: {error}", file=sys.stderr)
+            continue
         exported += 1
     print(f"exported {exported} runs to {args.out}")
     return 0

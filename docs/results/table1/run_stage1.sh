@@ -7,8 +7,10 @@
 #   lane B: the state cells' seeds, seed by seed, then the planar CNN-GN pilot (about 4.5).
 # (Balanced for what was left after session 5: before, lane B ran out of work hours before A.)
 # Each command names exactly one unfinished trial (--seeds N runs seeds 0..N-1 and skips the
-# finished ones), so the lanes never share a trial. Run it from inside the frozen checkout
-# (Python imports `training` from the working directory; the head's workers run PYTHON's venv).
+# finished ones), so the lanes never share a trial. (With the restart rule, in tags after -v5,
+# an image cell whose seed is abandoned runs the next seeds too: never give one cell to two
+# lanes.) Run it from inside the frozen checkout (Python imports `training` from the working
+# directory; the head's workers run PYTHON's venv).
 # Rerunning skips finished trials and resumes interrupted ones from their checkpoints.
 # Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python run_stage1.sh OUT_DIR
 set -uo pipefail
