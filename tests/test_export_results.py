@@ -2,11 +2,13 @@
 
 import shutil
 import subprocess
+import zipfile
 
 import pandas as pd
 import pytest
 
 from tests.helpers import ROOT, tiny_config, trained_run
+from training.evaluate import main as evaluate_main
 from training.export_results import main
 from training.run import RunFolder
 
@@ -23,6 +25,23 @@ def test_finished_runs_are_exported_without_checkpoints(tmp_path, capsys):
     assert not (tmp_path / "out" / "unfinished").exists()
     tags = set(pd.read_csv(out / "scalars.csv").tag)
     assert {"train/entropy_loss", "train/learning_rate"} <= tags
+
+
+def test_a_best_model_exported_without_optimisers_evaluates_as_the_original(tmp_path, capsys):
+    grid = tmp_path / "grid"
+    run = trained_run(grid, "seeing", model="cnn-gn", steps=512)
+    assert main([str(grid), str(tmp_path / "out"), "--best-model"]) == 0
+    slim = tmp_path / "out" / "seeing" / "best_model.zip"
+    with zipfile.ZipFile(slim) as archive:
+        assert not [n for n in archive.namelist() if "optimizer" in n]
+    assert slim.stat().st_size < run.best_model.stat().st_size / 2
+    capsys.readouterr()
+    args = ["--episodes", "2", "--model", "best"]
+    assert evaluate_main([str(run.path), *args]) == 0
+    original = capsys.readouterr().out
+    assert evaluate_main([str(slim.parent), *args]) == 0
+    exported = capsys.readouterr().out
+    assert original.splitlines()[1:] == exported.splitlines()[1:]  # all but the model's path
 
 
 def test_a_symlinked_record_is_not_exported(tmp_path, capsys):

@@ -37,6 +37,19 @@ def save_model(model: EncoderPPO, path: Path) -> None:
         model.save(tmp)
 
 
+def save_policy_only(source: Path, target: Path) -> None:
+    """A copy of a model zip without the optimisers' states (two thirds of an image model's
+    zip): enough for ``load_policy`` (evaluation, export, video), not for resuming."""
+    try:
+        with zipfile.ZipFile(source) as archive, atomic_path(target) as tmp:
+            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as slim:
+                for name in archive.namelist():
+                    if not name.endswith("optimizer.pth"):
+                        slim.writestr(name, archive.read(name))
+    except (zipfile.BadZipFile, OSError) as error:
+        raise ValueError(f"corrupt model file {source}: {error}") from error
+
+
 def save_checkpoint(
     model: EncoderPPO, env: VecEnv, run: RunFolder, states: dict | None = None
 ) -> Path:

@@ -1,12 +1,14 @@
 """Copy the records of finished trials into a results folder for git: never checkpoints.
 
-    python -m training.export_results GRID_DIR docs/results/table1/runs [--all]
+    python -m training.export_results GRID_DIR docs/results/table1/runs [--all] [--best-model]
 
 For every run folder under GRID_DIR (finished and abandoned ones; ``--all`` also unfinished
 ones, marked by their last step): config.json, eval.csv, abandoned.json (if the restart rule
 abandoned it), the monitor CSVs and ``scalars.csv``, the TensorBoard
 scalars (encoder loss, entropy, value loss, learning rate, evaluation...) as one long table
-(tag, step, value).
+(tag, step, value). ``--best-model`` adds best_model.zip without the optimisers' states (about
+5 MB for an image model): ``training.evaluate`` reads it from the exported folder, e.g. for a
+demo video.
 """
 
 from __future__ import annotations
@@ -47,18 +49,24 @@ def scalars(run: RunFolder) -> pd.DataFrame:
     )
 
 
-def export(run: RunFolder, out: Path) -> None:
-    """Copy the run's records to ``out``; a symbolic link among them (which could point
-    anywhere) is a ValueError, before anything is written."""
+def export(run: RunFolder, out: Path, best_model: bool = False) -> None:
+    """Copy the run's records (and its best model without optimiser states) to ``out``; a
+    symbolic link among them (which could point anywhere) is a ValueError, before anything is
+    written."""
     names = [CONFIG, *(n for n in (run.eval_log.name, ABANDONED) if (run.path / n).exists())]
     names += [f"monitor/{p.name}" for p in sorted((run.path / "monitor").glob("*.monitor.csv"))]
-    for name in names:
+    models = [run.best_model.name] if best_model and run.best_model.exists() else []
+    for name in names + models:
         if (run.path / name).is_symlink() or not (run.path / name).is_file():
             raise ValueError(f"{run.path / name} is not a plain file: not exported")
     for name in names:
         (out / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(run.path / name, out / name)
     write_text_atomic(out / "scalars.csv", scalars(run).to_csv(index=False))
+    if models:
+        from training.checkpoints import save_policy_only
+
+        save_policy_only(run.best_model, out / run.best_model.name)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("grid_dir", type=Path)
     parser.add_argument("out", type=Path)
     parser.add_argument("--all", action="store_true", help="unfinished runs too")
+    parser.add_argument(
+        "--best-model", action="store_true", help="best_model.zip too, without optimiser states"
+    )
     args = parser.parse_args(argv)
     exported = 0
     for config in sorted(args.grid_dir.rglob(CONFIG)):
@@ -80,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (run.finished or abandoned or args.all):
             continue
         try:
-            export(run, args.out / config.parent.relative_to(args.grid_dir))
+            export(run, args.out / config.parent.relative_to(args.grid_dir), args.best_model)
         except ValueError as error:
             print(f"skipped {config.parent}: {error}", file=sys.stderr)
             continue
