@@ -133,7 +133,7 @@ def from_dict(cls: type, data: Any, where: str) -> Any:
     values = {key: _convert(hints[key], value, f"{where}.{key}") for key, value in data.items()}
     try:
         return cls(**values)
-    except TypeError as error:  # a required key is missing
+    except (TypeError, ValueError) as error:  # a required key is missing, or a bad value
         raise ValueError(f"{where}: {error}") from error
 
 

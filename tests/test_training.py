@@ -4,6 +4,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import re
 import shutil
 import signal
 import time
@@ -606,6 +607,15 @@ def test_config_json_is_validated(tmp_path):
     (run.path / "config.json").write_text(json.dumps(bad_task))
     with pytest.raises(ValueError, match="velocity_gain must be positive"):
         RunFolder(run.path)
+    # A bad value, or an old name beside its new one, names the file and the setting.
+    where = re.escape(str(run.path / "config.json"))
+    for encoder, message in [
+        ({"abandon_loss": -1.0}, r"\.encoder: encoder\.abandon_loss must be a number >= 0"),
+        ({"warn_loss": 1.0, "abandon_loss": 1.0}, ": encoder: warn_loss is abandon_loss's old"),
+    ]:
+        (run.path / "config.json").write_text(json.dumps({**data, "encoder": encoder}))
+        with pytest.raises(ValueError, match=where + message):
+            RunFolder(run.path)
 
 
 def test_missing_and_corrupt_run_folders_are_clear_errors(tmp_path, capsys):

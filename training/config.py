@@ -189,7 +189,11 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: dict, where: str = "configuration") -> TrainConfig:
         """From config.json's data (also of before the sub-configs), checking keys and types."""
-        return from_dict(cls, _upgrade(data), where)
+        try:
+            data = _upgrade(data)
+        except ValueError as error:
+            raise ValueError(f"{where}: {error}") from error
+        return from_dict(cls, data, where)
 
 
 # How each task file has changed since flat config.json files (which hold no task) were written:
