@@ -179,21 +179,22 @@ def run_grid(
         run_dir = out / config.name
         try:
             state = trial_state(run_dir, config.steps)
-            if state in ("finished", "abandoned"):
-                other = other_settings(TrainConfig.from_json(run_dir / CONFIG), config)
-                record = _abandoned(run_dir) if state == "abandoned" else {}
+            run = RunFolder(run_dir) if state in ("finished", "abandoned") else None
+            record = run.abandoned if state == "abandoned" else None
         except (ValueError, FileNotFoundError) as error:  # an unreadable run folder
             report(config.name, {"status": "failed", "error": str(error)})
             return
-        if state not in ("finished", "abandoned"):
+        if run is None:
             pending[remote.remote(config.to_json(), str(run_dir))] = config
-        elif other:
+        elif other_settings(run.config, config):
             error = f"{run_dir} was run with other settings; remove it or use another --out"
             report(config.name, {"status": "failed", "error": error})
         elif state == "finished":
             report(config.name, {"status": "skipped (finished)"})
         else:
-            report(config.name, {"status": "abandoned", **record})
+            report(
+                config.name, {"status": "abandoned", "steps": record["step"], "abandoned": record}
+            )
             replace(config)
 
     if address:
@@ -225,11 +226,6 @@ def run_grid(
     finally:
         ray.shutdown()
     return results
-
-
-def _abandoned(run_dir: Path) -> dict:
-    record = RunFolder(run_dir).abandoned
-    return {"steps": record["step"], "abandoned": record}
 
 
 def _describe(result: dict) -> str:
