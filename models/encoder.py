@@ -81,7 +81,7 @@ def _max_pool_2x2(x: th.Tensor, kernel_size: int = 2) -> th.Tensor:
 
 
 class EncoderTrainer:
-    """The encoder's own optimiser and its epochs over the frames of one rollout (Algorithm 1)."""
+    """The encoder's own optimiser and its epochs over the frames of one rollout (paper III-D)."""
 
     def __init__(self, encoder: ImageEncoder, lr: float, epochs: int, batch_size: int) -> None:
         self.encoder = encoder

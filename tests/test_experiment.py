@@ -33,6 +33,15 @@ def test_named_grids_expand_to_their_trials_seed_by_seed():
         ("planar", "paper", 160),
         ("iiwa", "paper", 160),
     }
+    # Algorithm 1's order against the authors' code's, each its own cell; --set adds to the
+    # grid's encoder settings instead of replacing them.
+    orders = trials(GRIDS["ablation-encoder-order"], seeds=1, steps=1, encoder={"lr": 1e-4})
+    assert [(c.name, c.encoder.fit_before_ppo, c.encoder.lr) for c in orders] == [
+        ("planar-cnn-gn-table1-seed0", True, 1e-4),
+        ("iiwa-cnn-gn-table1-seed0", True, 1e-4),
+        ("planar-cnn-gn-encoder-after-ppo-table1-seed0", False, 1e-4),
+        ("iiwa-cnn-gn-encoder-after-ppo-table1-seed0", False, 1e-4),
+    ]
 
 
 def test_a_grid_without_an_address_runs_its_own_ray_beside_a_running_cluster(tmp_path):
@@ -100,6 +109,8 @@ def test_which_differences_make_another_experiment():
     lr = dataclasses.replace(cnn.encoder, lr=1e-3)
     assert other_settings(cnn.replace(encoder=lr), cnn)
     assert not other_settings(gn.replace(encoder=lr), gn)
+    algorithm1 = dataclasses.replace(cnn.encoder, fit_before_ppo=False)  # the order of the fits
+    assert other_settings(cnn.replace(encoder=algorithm1), cnn)
 
 
 def test_an_abandoned_trial_is_replaced_by_its_cells_next_seed(tmp_path, capsys):
@@ -155,6 +166,19 @@ def test_bad_grid_arguments(capsys):
     assert "--seeds must be at least 1" in capsys.readouterr().err
     assert main(["--grid", "table1-state", "--out", "x", "--set", "seed=3"]) == 2
     assert "--set seed: the grid sets it" in capsys.readouterr().err
+    # A setting that makes a grid's variants alike would run two trials in one folder.
+    same = [
+        "--grid",
+        "ablation-encoder-order",
+        "--out",
+        "x",
+        "--set",
+        "encoder.fit_before_ppo=true",
+    ]
+    assert main(same) == 2
+    assert "two of the grid's trials are the same, planar-cnn-gn-table1-seed0" in (
+        capsys.readouterr().err
+    )
     with pytest.raises(SystemExit):
         main(["--grid", "table2", "--out", "x"])
 

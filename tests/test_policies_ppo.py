@@ -14,7 +14,7 @@ from models import VARIANTS, ImageFeatureRolloutBuffer, ReachPolicy, policy_kwar
 from models.input_models import FEATURES_KEY
 from training.algorithm import EncoderPPO
 from training.checkpoints import load_policy
-from training.config import train_config
+from training.config import EncoderConfig, train_config
 
 CASES = [
     ("cnn-gn", {}),
@@ -30,8 +30,8 @@ CASES = [
 ]
 
 
-def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, **options):
-    """EncoderPPO (PPO, then the encoder's own epochs) or plain PPO on two real envs."""
+def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, encoder=None, **options):
+    """EncoderPPO (PPO and the encoder's own epochs) or plain PPO on two real envs."""
     camera = VARIANTS[variant].uses_images
     venv = make_vec_env(lambda: diagrams.ReachEnv(task, camera=camera), n_envs=2, seed=0)
     graph = venv.envs[0].unwrapped.kinematic_graph
@@ -44,6 +44,7 @@ def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, **options):
         policy_kwargs=policy_kwargs(variant, graph, **options),
         seed=0,
         device="cpu",
+        **({"encoder": encoder} if encoder else {}),
     )
     return model
 
@@ -91,12 +92,32 @@ def test_save_load_gives_identical_deterministic_actions(tmp_path, variant, opti
         np.testing.assert_allclose(expected, np.clip(mean.numpy()[0], -1, 1), atol=1e-6)
 
 
+def _learn_recording_ppo_features(model, steps: int = 128) -> th.Tensor:
+    """``model.learn(steps)``, returning the image features of every minibatch PPO trained on."""
+    seen = []
+    evaluate_actions = model.policy.evaluate_actions
+
+    def recording(obs, actions):
+        seen.append(obs[FEATURES_KEY].detach().clone())
+        return evaluate_actions(obs, actions)
+
+    model.policy.evaluate_actions = recording
+    model.learn(total_timesteps=steps)
+    return th.cat(seen)
+
+
+def _rows_of(rows: th.Tensor, table: th.Tensor, atol: float = 1e-5) -> bool:
+    """Whether every row of ``rows`` is a row of ``table``."""
+    distances = th.cdist(rows, table, compute_mode="donot_use_mm_for_euclid_dist")
+    return bool((distances.min(dim=1).values < atol).all())
+
+
 def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
-    """Tested through EncoderPPO itself: PPO's minibatches carry the features that the encoder
-    had at the end of the rollout (it trains only after PPO), not the frames."""
+    """Tested through EncoderPPO itself: in Algorithm 1's order (the encoder trains after PPO),
+    PPO's minibatches carry the features the encoder had at the rollout's end, not the frames."""
     model = _ppo("cnn-gn")
     before = copy.deepcopy(model.policy.encoder)
-    model.learn(total_timesteps=128)  # one rollout (2 envs x 64), one update
+    trained_on = _learn_recording_ppo_features(model)  # one rollout (2 envs x 64), one update
     buffer = model.rollout_buffer
     assert isinstance(buffer, ImageFeatureRolloutBuffer)
     sample = next(buffer.get(batch_size=16))
@@ -106,7 +127,7 @@ def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
     assert targets.shape == (128, 2)
     with th.no_grad():
         expected = before.features(frames)
-    np.testing.assert_allclose(buffer._features, expected, atol=1e-5)
+    assert len(trained_on) == 2 * 128 and _rows_of(trained_on, expected)  # 2 epochs
     assert not th.allclose(model.policy.image_features(frames), expected)  # then it trained
     # They are those computed while collecting, each with its own frame, in the buffer's order.
     collected = buffer.collected_features()
@@ -115,6 +136,39 @@ def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
     # The encoder's loss on these frames before its fit (most targets new to it).
     with th.no_grad():
         assert model.encoder_loss_before_fit == pytest.approx(float(before.loss(frames, targets)))
+
+
+def test_encoder_fitted_before_ppo_hands_ppo_the_fitted_encoders_features():
+    """The authors' order: the encoder trains first, and PPO's epochs use its new features of
+    the rollout's frames, those the next rollout acts with."""
+    model = _ppo("cnn-gn", encoder=EncoderConfig(fit_before_ppo=True))
+    before = copy.deepcopy(model.policy.encoder)
+    trained_on = _learn_recording_ppo_features(model)
+    buffer = model.rollout_buffer
+    frames, targets = buffer.frames_and_targets()
+    with th.no_grad():
+        collected = before.features(frames)
+        fitted = model.policy.encoder.features(frames)
+    assert not th.allclose(fitted, collected)
+    assert len(trained_on) == 2 * 128 and _rows_of(trained_on, fitted)
+    with th.no_grad():
+        assert model.encoder_loss_before_fit == pytest.approx(float(before.loss(frames, targets)))
+    assert model.encoder_loss is not None and model.encoder_loss_step == 128
+
+
+@pytest.mark.parametrize(
+    ("preset", "before_ppo"), [("paper", False), ("authors-code", True), ("table1", True)]
+)
+def test_presets_fit_the_encoder_in_their_own_order(preset, before_ppo):
+    assert train_config(preset).encoder.fit_before_ppo is before_ppo
+    overridden = train_config(preset, encoder={"fit_before_ppo": not before_ppo})
+    assert overridden.encoder.fit_before_ppo is not before_ppo
+    # The other order is an ablation of an image model, named as one; a state model has none.
+    order = "encoder-before-ppo" if not before_ppo else "encoder-after-ppo"
+    assert order in overridden.cell and overridden.encoder_order.replace(" ", "-").lower() == order
+    assert train_config(preset).encoder_order is None
+    state = train_config(preset, model="gn", encoder={"fit_before_ppo": not before_ppo})
+    assert state.encoder_order is None and state.cell == train_config(preset, model="gn").cell
 
 
 class _ForwardOnOtherFrames(BaseCallback):

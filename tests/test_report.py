@@ -8,7 +8,8 @@ import pytest
 
 from diagrams.config import task_config
 from diagrams.scripted_reach import reference_score
-from training.config import train_config
+from tests.helpers import ROOT
+from training.config import TrainConfig, train_config
 from training.report import (
     final_performance,
     find_runs,
@@ -178,6 +179,17 @@ def test_the_camera_marks_only_models_that_see(tmp_path):
     assert label_of(config.replace(task=config.task.replace(camera=camera))) == "gn"
     cnn = train_config("table1", env="iiwa", model="cnn-gn")
     assert label_of(cnn.replace(task=cnn.task.replace(camera=camera))) == "cnn-gn {camera}"
+
+
+def test_the_order_of_the_encoder_fit_marks_an_image_run_of_the_other_order():
+    """The pilot of tag -v5 (table1, encoder after PPO's epochs, as the paper's Algorithm 1)
+    is reported apart from Table 1's cnn-gn (the authors' order: before them)."""
+    pilot = ROOT / "docs/results/table1/runs-algorithm1-order"
+    pilot /= "iiwa-cnn-gn-encoder-after-ppo-table1-seed0"
+    config = TrainConfig.from_json(pilot / "config.json")
+    assert label_of(config) == "cnn-gn (encoder after PPO)" and config.name == pilot.name
+    assert label_of(train_config("table1", env="iiwa", model="cnn-gn")) == "cnn-gn"
+    assert label_of(train_config("paper", env="iiwa", model="cnn-gn")) == "cnn-gn [paper]"
 
 
 def test_a_run_without_a_scripted_reach_is_still_reported(tmp_path, capsys):

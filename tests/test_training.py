@@ -25,6 +25,7 @@ from training.checkpoints import latest_checkpoint, model_step, read_rng, restor
 from training.config import TrainConfig, train_config
 from training.envs import make_vec_env
 from training.loop import train
+from training.report import abandoned_markdown, abandoned_runs
 from training.run import SUBFOLDERS, RunFolder, atomic_path
 from training.train import main
 from training.vec_env import MultiEnvVecEnv
@@ -320,6 +321,26 @@ def test_an_encoder_that_has_not_learned_abandons_the_run(tmp_path, capsys, afte
         train(run, resume=True)
     assert main(["--resume", str(run.path)]) == 2
     assert "remove" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("before_ppo", "steps"),
+    [(False, 768), (True, 768), (False, 256)],  # 256: the last update
+)
+def test_an_encoder_whose_weights_are_no_longer_finite_abandons_the_run(
+    tmp_path, before_ppo, steps
+):
+    """An absurd encoder lr (Adam steps of about lr) makes its weights NaN within the first
+    fit. The run is abandoned before the policy runs on NaN features, whatever the rule's
+    step or limit (here off), and no checkpoint keeps those weights (nor at the budget's end)."""
+    encoder = {"lr": 1e15, "fit_before_ppo": before_ppo, "abandon_loss": None}
+    config = tiny_config(model="cnn-gn", steps=steps, checkpoint_every=10_000, encoder=encoder)
+    run = RunFolder.create(config, tmp_path)
+    summary = train(run)
+    assert (summary["status"], summary["abandoned"]["step"]) == ("abandoned", 256)
+    assert "weights are no longer finite after its update at step 256" in run.abandoned["reason"]
+    assert latest_checkpoint(run, config.n_envs) is None and not run.finished
+    assert "| rule off (weights not finite) |" in abandoned_markdown(abandoned_runs(tmp_path))
 
 
 def test_a_run_is_judged_once_and_only_an_encoder_is_judged(tmp_path):
@@ -684,4 +705,8 @@ def test_a_config_json_of_before_the_sub_configs_still_reads():
     assert (old.encoder.abandon_steps, old.encoder.abandon_loss) == (50_000, 0.5)
     nested = Path("docs/results/table1/runs/iiwa-gn-table1-seed0/config.json")
     assert "warn_loss" in nested.read_text()
-    assert TrainConfig.from_json(nested).encoder == train_config("table1").encoder
+    # Trials from before ``fit_before_ppo`` read as Algorithm 1's order, which the image
+    # trials among them ran (the encoder fitted after PPO's epochs).
+    encoder = TrainConfig.from_json(nested).encoder
+    assert not encoder.fit_before_ppo
+    assert encoder == dataclasses.replace(train_config("table1").encoder, fit_before_ppo=False)

@@ -1,4 +1,4 @@
-"""Algorithm 1: PPO's epochs on each rollout, then the encoder's supervised epochs on its frames."""
+"""Algorithm 1: PPO's epochs on each rollout and the encoder's supervised epochs on its frames."""
 
 from __future__ import annotations
 
@@ -41,12 +41,14 @@ def torch_threads(n: int):
 
 
 class EncoderPPO(PPO):
-    """PPO whose policy's image encoder is trained apart, after each update, on the rollout.
+    """PPO whose policy's image encoder is trained apart, on each rollout's frames.
 
-    The rollout buffer hands PPO the encoder's features of its frames, those computed while
-    collecting (the encoder is fixed until the rollout's end); then ``encoder.epochs`` of Adam
-    on MSE(predicted, true normalised target) over the same frames. Without images (the
-    full-state models) this is plain PPO.
+    The encoder's update is ``encoder.epochs`` of Adam on MSE(predicted, true normalised target)
+    over the rollout's frames: after PPO's epochs (Algorithm 1), which then use the features
+    computed while collecting (the encoder is fixed until the rollout's end); or, with
+    ``encoder.fit_before_ppo`` (the authors' code), before them, which then use the fitted
+    encoder's features of the same frames. Without images (the full-state models) this is plain
+    PPO.
 
     Threads: while the env workers step, inference runs on one PyTorch thread (spinning
     intra-op threads would take the workers' cores: measured 2.6x slower with a neighbour,
@@ -69,6 +71,8 @@ class EncoderPPO(PPO):
         # The same on the rollout's frames before the encoder was fitted to them: most of its
         # targets are new to it, so this is the error the policy acted with.
         self.encoder_loss_before_fit: float | None = None
+        # Whether the last fit left the encoder's weights not finite (its features are NaN).
+        self.encoder_diverged = False
         kwargs.setdefault("rollout_buffer_class", ImageFeatureRolloutBuffer)
         super().__init__(*args, **kwargs)
 
@@ -98,15 +102,26 @@ class EncoderPPO(PPO):
             features = self.rollout_buffer.collected_features()
             if features is None:
                 features = self.policy.image_features(frames)
-            self.rollout_buffer.use_features(features)
             with th.no_grad():
                 before = self.policy.encoder.feature_loss(features, targets)
             self.encoder_loss_before_fit = float(before)
             self.logger.record("encoder/loss_before_fit", self.encoder_loss_before_fit)
+            if self.encoder.fit_before_ppo:
+                self._fit_encoder(frames, targets)
+                if self.encoder_diverged:
+                    return  # no PPO on NaN features; AbandonFrozenEncoder stops the run
+                features = self.policy.image_features(frames)
+            self.rollout_buffer.use_features(features)
             super().train()
-            self.encoder_loss = self.encoder_trainer.fit(frames, targets)
-            self.encoder_loss_step = self.num_timesteps
-            self.logger.record("encoder/loss", self.encoder_loss)
+            if not self.encoder.fit_before_ppo:
+                self._fit_encoder(frames, targets)
+
+    def _fit_encoder(self, frames: th.Tensor, targets: th.Tensor) -> None:
+        self.encoder_loss = self.encoder_trainer.fit(frames, targets)
+        self.encoder_loss_step = self.num_timesteps
+        weights = self.policy.encoder.parameters()
+        self.encoder_diverged = not all(bool(th.isfinite(w).all()) for w in weights)
+        self.logger.record("encoder/loss", self.encoder_loss)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "encoder_trainer", "encoder"]

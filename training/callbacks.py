@@ -116,6 +116,10 @@ class Checkpoints(BaseCallback):
         return True
 
 
+class EncoderDiverged(Exception):
+    """The encoder's weights are no longer finite: nothing can run the policy on its features."""
+
+
 class AbandonFrozenEncoder(BaseCallback):
     """The authors' restart rule: an encoder loss still above ``abandon_loss`` (or NaN) after
     the update that passes ``abandon_steps`` abandons the run; training stops at the next step.
@@ -125,6 +129,10 @@ class AbandonFrozenEncoder(BaseCallback):
     the next rollout's start, before that step's checkpoint (abandoned.json is written first, so
     a kill between the two never loses the verdict), or at the end of training for the budget's
     last update. A resume does not judge the update its checkpoint came after again.
+
+    An update that leaves the encoder's weights not finite abandons the run whatever its step
+    or the rule's settings, and raises EncoderDiverged at the next rollout's start, before the
+    policy would run on NaN features.
     """
 
     def __init__(self, config: EncoderConfig, rollout: int, run: RunFolder) -> None:
@@ -138,6 +146,8 @@ class AbandonFrozenEncoder(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self._judge()
+        if self.record is not None and self.model.encoder_diverged:
+            raise EncoderDiverged(self.record["reason"])
 
     def _on_training_end(self) -> None:
         self._judge()
@@ -148,18 +158,25 @@ class AbandonFrozenEncoder(BaseCallback):
             return
         self._judged = step
         loss, limit = self.model.encoder_loss, self.config.abandon_loss
-        passes = step - self.rollout < self.config.abandon_steps <= step
-        if limit is None or not passes or loss <= limit:
-            return
+        if self.model.encoder_diverged:
+            reason = (
+                f"the encoder's weights are no longer finite after its update at step {step:,} "
+                f"(loss {loss:.3g}; encoder.lr {self.config.lr:g}): its features are NaN"
+            )
+        else:
+            passes = step - self.rollout < self.config.abandon_steps <= step
+            if limit is None or not passes or loss <= limit:
+                return
+            reason = (
+                f"the encoder's loss is still {loss:.3f} (above {limit}) after {step:,} "
+                "steps: the authors restarted such runs with a new seed"
+            )
         self.record = {
             "step": step,
             "encoder_loss": loss if math.isfinite(loss) else None,
             "abandon_steps": self.config.abandon_steps,
             "abandon_loss": limit,
-            "reason": (
-                f"the encoder's loss is still {loss:.3f} (above {limit}) after {step:,} "
-                "steps: the authors restarted such runs with a new seed"
-            ),
+            "reason": reason,
         }
         self.run.mark_abandoned(self.record)
         say(f"abandoned: {self.record['reason']}")

@@ -1,11 +1,11 @@
 """Training configurations: the paper's PPO and encoder settings, the authors' code's, Table 1's.
 
 Presets (docs/table1.md says why Table 1 uses ``table1``):
-  - ``paper``: the paper's env and the PPO its text states (32 minibatches of 160, 4 epochs,
-    lr 2.5e-4 min(1, 5/4 - t/T));
-  - ``authors-code``: what the authors' code ran, env and PPO (SB3's defaults, batch 64 and 10
-    epochs; lr offset 0.2);
-  - ``table1``: the paper's env with the authors' PPO, the setting that produced Table 1.
+  - ``paper``: the paper's env and the training its text states (32 minibatches of 160, 4
+    epochs, lr 2.5e-4 min(1, 5/4 - t/T); Algorithm 1's encoder fit after PPO's epochs);
+  - ``authors-code``: what the authors' code ran, env and training (SB3's defaults, batch 64
+    and 10 epochs; lr offset 0.2; the encoder fitted before PPO's epochs);
+  - ``table1``: the paper's env with the authors' training, the setting that produced Table 1.
 
 A run's whole configuration, the task's included, is its config.json: ``training.evaluate`` and
 ``--resume`` rebuild exactly the env it trained on, for an arm that is not registered too.
@@ -70,15 +70,22 @@ class PPOConfig:
 
 # The authors' code passed no batch size or epochs to PPO, so SB3's defaults ran.
 AUTHORS_PPO = {"batch_size": 64, "n_epochs": 10, "lr_offset": 0.2}
+# Whether each preset fits the encoder before PPO's epochs: the authors' encoder trained in a
+# callback at each rollout's end, which SB3 runs before PPO's epochs; Algorithm 1 fits it after.
+FIT_BEFORE_PPO = {"paper": False, "authors-code": True, "table1": True}
 
 
 @dataclass(frozen=True)
 class EncoderConfig:
-    """The encoder's own supervised training after PPO's epochs (Algorithm 1)."""
+    """The encoder's own supervised training on each rollout's frames."""
 
     lr: float = 2.5e-4
     epochs: int = 2
     batch_size: int = 64
+    # When it trains: after PPO's epochs (False, the paper's Algorithm 1: the policy then acts
+    # with an encoder it was not updated with), or before them (True, the authors' code: PPO's
+    # epochs use the fitted encoder's features, those the next rollout acts with).
+    fit_before_ppo: bool = False
     # The authors' restart rule: a run whose loss is still above ``abandon_loss`` after the
     # update that passes ``abandon_steps`` is abandoned, and a grid runs the next seed in its
     # place (docs/table1.md). None: never abandon.
@@ -149,6 +156,14 @@ class TrainConfig:
         return variant(self.model).uses_images
 
     @property
+    def encoder_order(self) -> str | None:
+        """Where an image model fits its encoder in the other order than its preset's (an
+        ablation): "encoder after PPO" or "encoder before PPO"; otherwise None."""
+        if not self.camera or self.encoder.fit_before_ppo == FIT_BEFORE_PPO[self.preset]:
+            return None
+        return "encoder before PPO" if self.encoder.fit_before_ppo else "encoder after PPO"
+
+    @property
     def rollout(self) -> int:
         """Env steps per PPO rollout."""
         return self.n_envs * self.ppo.n_steps
@@ -161,6 +176,8 @@ class TrainConfig:
             parts.append("no-input-models")
         if self.node_actions != "pooled":
             parts.append(f"{self.node_actions}-node-actions")
+        if self.encoder_order:
+            parts.append(self.encoder_order.replace(" ", "-").lower())
         if self.preset != "paper":
             parts.append(self.preset)
         return "-".join(parts)
@@ -321,9 +338,10 @@ def train_config(preset: str = "paper", **overrides) -> TrainConfig:
     """The preset's configuration with any field overridden (``ppo``/``encoder`` as dicts of
     their fields).
 
-    ``paper``: 32 minibatches of 160, 4 epochs, lr 2.5e-4 min(1, 5/4 - t/T). ``authors-code``:
-    what their code ran (SB3's defaults, batch 64 and 10 epochs; lr offset 0.2) on the
-    authors-code env preset. ``table1``: the authors' PPO on the paper's env.
+    ``paper``: 32 minibatches of 160, 4 epochs, lr 2.5e-4 min(1, 5/4 - t/T), the encoder fitted
+    after PPO's epochs. ``authors-code``: what their code ran (SB3's defaults, batch 64 and 10
+    epochs; lr offset 0.2; the encoder fitted before PPO's epochs) on the authors-code env
+    preset. ``table1``: the authors' training on the paper's env.
     """
     _check("preset", preset, TRAIN_PRESETS)
     unknown = set(overrides) - {f.name for f in dataclasses.fields(TrainConfig)}
@@ -331,7 +349,7 @@ def train_config(preset: str = "paper", **overrides) -> TrainConfig:
         raise ValueError(f"unknown training settings: {', '.join(sorted(unknown))}")
     ppo = dict(AUTHORS_PPO) if preset in ("authors-code", "table1") else {}
     ppo.update(overrides.pop("ppo", {}))
-    encoder = overrides.pop("encoder", {})
+    encoder = {"fit_before_ppo": FIT_BEFORE_PPO[preset], **overrides.pop("encoder", {})}
     return TrainConfig(
         preset=preset, ppo=PPOConfig(**ppo), encoder=EncoderConfig(**encoder), **overrides
     )

@@ -23,7 +23,13 @@ import traceback
 from pathlib import Path
 
 from models.variants import VARIANTS
-from training.config import TRAIN_PRESETS, TrainConfig, parse_settings, train_config
+from training.config import (
+    SUB_CONFIGS,
+    TRAIN_PRESETS,
+    TrainConfig,
+    parse_settings,
+    train_config,
+)
 from training.run import ABANDONED, CONFIG, RunFolder
 
 ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")  # Table 1's columns
@@ -58,6 +64,11 @@ GRIDS: dict[str, list[dict]] = {
     "ablation-node-identity": [
         *_cells(("gn", "gn-id"), ("planar", "planar3")),
     ],
+    # Not the paper's: Algorithm 1's order of the two fits against the authors' code's.
+    "ablation-encoder-order": [
+        *_cells(("cnn-gn",)),
+        *_cells(("cnn-gn",), encoder={"fit_before_ppo": False}),
+    ],
     "ablation-node-actions": [
         *_cells(("gn",), ("iiwa",)),
         *_cells(("gn",), ("iiwa",), node_actions="shared"),
@@ -81,8 +92,14 @@ def trials(variants: list[dict], seeds: int, steps: int, **settings) -> list[Tra
     for seed in range(seeds):
         for variant in variants:
             options = {**variant, **settings}
+            for group in SUB_CONFIGS.keys() & variant.keys() & settings.keys():
+                options[group] = {**variant[group], **settings[group]}  # --set adds to the grid's
             preset = options.pop("preset", "table1")
             configs.append(train_config(preset, seed=seed, steps=steps, **options))
+    names = [c.name for c in configs]
+    twice = next((name for name in names if names.count(name) > 1), None)
+    if twice:
+        raise ValueError(f"two of the grid's trials are the same, {twice}: a --set made them so")
     return configs
 
 

@@ -1,4 +1,4 @@
-"""The training loop: PPO with the separately trained encoder (paper III-D, Algorithm 1).
+"""The training loop: PPO with the separately trained encoder (paper III-D).
 
 ``train(run)`` starts or continues the run in a RunFolder. What a resume restores
 (docs/run_folders.md): the weights, both optimisers, the step and update counters, the RNG
@@ -23,6 +23,7 @@ from training.algorithm import build_model
 from training.callbacks import (
     AbandonFrozenEncoder,
     Checkpoints,
+    EncoderDiverged,
     Evaluation,
     Progress,
     StopOnSignal,
@@ -133,6 +134,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
                 callback=callbacks,
                 reset_num_timesteps=False,
             )
+        except EncoderDiverged:  # abandoned (abandoned.json), before the policy ran on NaN
+            pass
         except SystemExit:  # a second signal: quit now, with the checkpoints written so far
             raise
         except BaseException:
@@ -143,7 +146,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         cut = stop.cut or not stop.rollout_complete  # by a signal or by another callback
         if cut:  # the weights (and RNG states) are those of the cut rollout's start
             model.num_timesteps = stop.rollout_start
-        save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
+        if not model.encoder_diverged:  # NaN weights are never checkpointed
+            save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
         elapsed = time.monotonic() - start
         status = "interrupted" if stop.cut else "stopped" if cut else "finished"
         if abandon.record is not None:  # (also if a signal came too: the verdict is written)

@@ -73,6 +73,8 @@ def label_of(config: TrainConfig) -> str:
         label += " (no input models)"
     if config.node_actions != "pooled":
         label += f" ({config.node_actions} node actions)"
+    if config.encoder_order:
+        label += f" ({config.encoder_order})"
     if config.preset != "table1":  # Table 1's own setting goes unmarked
         label += f" [{config.preset}]"
     return label + _task_changes(config)
@@ -314,17 +316,26 @@ def abandoned_markdown(abandoned: pd.DataFrame) -> str:
     """The seeds the restart rule abandoned (not in the table: the next seed ran instead)."""
     lines = [
         "\nAbandoned seeds (the authors' restart rule: an encoder loss above the limit after "
-        "the update that passes the rule's step; the cell's next seed ran instead, and these "
-        "are not in the table): " + ("none." if abandoned.empty else ""),
+        "the update that passes the rule's step, or an encoder whose weights are no longer "
+        "finite; the cell's next seed ran instead, and these are not in the table): "
+        + ("none." if abandoned.empty else ""),
     ]
     if not abandoned.empty:
         lines += ["", "| task | model | seed | step | encoder loss | limit |", "|" + "---|" * 6]
         lines += [
             f"| {r.task} | {r.model} | {r.seed} | {r.step:,} | {_loss(r.encoder_loss)} | "
-            f"{r.abandon_loss} after {r.abandon_steps:,} steps |"
+            f"{_limit(r)} |"
             for r in abandoned.itertuples()
         ]
     return "\n".join(lines) + "\n"
+
+
+def _limit(record) -> str:
+    """The rule's limit an abandoned record was judged by (none where the encoder diverged
+    with the rule off)."""
+    if record.abandon_loss is None or pd.isna(record.abandon_loss):
+        return "rule off (weights not finite)"
+    return f"{record.abandon_loss} after {record.abandon_steps:,} steps"
 
 
 def _loss(value: float | None) -> str:
@@ -491,6 +502,7 @@ ABLATION_FIGURES = {
     "node_actions": ("gn", "mlp", "gn (shared node actions)", "gn (dedicated node actions)"),
     "node_identity": ("gn", "gn-id", "cnn-gn", "cnn-gn-id"),
     "ppo_presets": ("gn", "gn [paper]", "cnn-gn", "cnn-gn [paper]"),
+    "encoder_order": ("cnn-gn", "cnn-gn (encoder after PPO)"),
 }
 
 

@@ -1,4 +1,4 @@
-"""Train a policy with PPO and the separately trained encoder (paper III-D, Algorithm 1).
+"""Train a policy with PPO and the separately trained encoder (paper III-D).
 
     python -m training.train --env planar --model cnn-gn --steps 1000000 --seed 0 --out runs/
     python -m training.train --env my_arm.task.toml --model gn          # any task file
