@@ -3,14 +3,16 @@
 # CNN-GN pilot per task, and the paper-preset GN runs (2 seeds a task), all at 1M steps.
 # Two lanes on one Ray head of 2 CPUs, one trial per lane at a time, one CPU each (with one
 # update thread apiece, two trials run at about 0.9x of one alone: BENCHMARKS.md, contention):
-#   lane A: the iiwa CNN-GN pilot (about 4 hours), then the paper-preset GN runs (about 3);
-#   lane B: the state cells' seeds, seed by seed, then the planar CNN-GN pilot (about 4.5).
-# (Balanced for what was left after session 5: before, lane B ran out of work hours before A.)
+#   lane A: the paper-preset GN runs (all finished in session 6), then the planar CNN-GN pilot;
+#   lane B: the iiwa CNN-GN pilot.
+# (From tag -v6 on: `table1` fits the encoder before PPO's epochs, so the pilots of -v5 and
+# before, in Algorithm 1's order, are kept apart, outside OUT: see README.md. Every state
+# cell's 5 seeds finished under -v5.)
 # Each command names exactly one unfinished trial (--seeds N runs seeds 0..N-1 and skips the
-# finished ones), so the lanes never share a trial. (With the restart rule, in tags after -v5,
-# an image cell whose seed is abandoned runs the next seeds too: never give one cell to two
-# lanes.) Run it from inside the frozen checkout (Python imports `training` from the working
-# directory; the head's workers run PYTHON's venv).
+# finished ones), so the lanes never share a trial. With the restart rule an image cell whose
+# seed is abandoned runs the next seeds too: never give one cell to two lanes. Run it from
+# inside the frozen checkout (Python imports `training` from the working directory; the head's
+# workers run PYTHON's venv).
 # Rerunning skips finished trials and resumes interrupted ones from their checkpoints.
 # Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python run_stage1.sh OUT_DIR
 set -uo pipefail
@@ -26,17 +28,11 @@ one() {
     --out "$out" --preset "$1" --env "$2" --models "$3" --seeds "$4" || echo "FAILED: $*"
 }
 lane_a() {
-  one table1 iiwa cnn-gn 1
   for env in planar iiwa; do for n in 1 2; do one paper "$env" gn "$n"; done; done
+  one table1 planar cnn-gn 1
 }
 lane_b() {
-  for n in 4 5; do  # seeds 3 and 4 (seeds 0-2 of every cell finished in sessions 2-4)
-    for cell in "planar gn" "planar mlp" "iiwa mlp" "iiwa gn"; do
-      read -r env model <<< "$cell"
-      one table1 "$env" "$model" "$n"
-    done
-  done
-  one table1 planar cnn-gn 1
+  one table1 iiwa cnn-gn 1
 }
 lane_a &
 sleep 60  # lane A's trial takes its CPU first
