@@ -17,7 +17,11 @@ py=${PYTHON:-.venv/bin/python}
 # An explicit address, not "auto": a test's Ray cluster (or its shutdown) rewrites or removes
 # /tmp/ray/ray_current_cluster, which "auto" reads.
 address=127.0.0.1:${RAY_PORT:-6390}
-"$(dirname "$py")/ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
+ray=$(dirname "$py")/ray
+# Ray 2.61 authenticates every cluster by a token: one in ~/.ray/auth_token (made if missing),
+# which the clients on this machine read too.
+"$ray" get-auth-token --generate > /dev/null
+"$ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
   --num-cpus 2 --include-dashboard false --disable-usage-stats
 one() {
   "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial 2 \
