@@ -176,7 +176,9 @@ def test_bad_grid_arguments(capsys):
         "encoder.fit_before_ppo=true",
     ]
     assert main(same) == 2
-    assert "two of the grid's trials are the same, planar-cnn-gn-table1-seed0" in (
+    assert "the grid names one trial twice, planar-cnn-gn-table1-seed0" in capsys.readouterr().err
+    assert main(["--env", "planar", "--models", "gn,gn", "--out", "x"]) == 2
+    assert "names one trial twice, planar-gn-table1-seed0: check --models" in (
         capsys.readouterr().err
     )
     with pytest.raises(SystemExit):

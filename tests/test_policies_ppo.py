@@ -151,6 +151,8 @@ def test_encoder_fitted_before_ppo_hands_ppo_the_fitted_encoders_features():
         fitted = model.policy.encoder.features(frames)
     assert not th.allclose(fitted, collected)
     assert len(trained_on) == 2 * 128 and _rows_of(trained_on, fitted)
+    # Each with its own frame, in the buffer's order.
+    np.testing.assert_allclose(buffer._features, fitted, atol=1e-5)
     with th.no_grad():
         assert model.encoder_loss_before_fit == pytest.approx(float(before.loss(frames, targets)))
     assert model.encoder_loss is not None and model.encoder_loss_step == 128

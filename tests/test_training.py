@@ -324,23 +324,26 @@ def test_an_encoder_that_has_not_learned_abandons_the_run(tmp_path, capsys, afte
 
 
 @pytest.mark.parametrize(
-    ("before_ppo", "steps"),
-    [(False, 768), (True, 768), (False, 256)],  # 256: the last update
-)
+    ("before_ppo", "steps", "limit"),
+    [(False, 768, None), (True, 768, None), (True, 768, 0.5), (False, 256, None)],
+)  # 256: the last update; 0.5 after the default 50k steps: the rule on, not yet judging
 def test_an_encoder_whose_weights_are_no_longer_finite_abandons_the_run(
-    tmp_path, before_ppo, steps
+    tmp_path, before_ppo, steps, limit
 ):
     """An absurd encoder lr (Adam steps of about lr) makes its weights NaN within the first
-    fit. The run is abandoned before the policy runs on NaN features, whatever the rule's
-    step or limit (here off), and no checkpoint keeps those weights (nor at the budget's end)."""
-    encoder = {"lr": 1e15, "fit_before_ppo": before_ppo, "abandon_loss": None}
-    config = tiny_config(model="cnn-gn", steps=steps, checkpoint_every=10_000, encoder=encoder)
+    fit. The run is abandoned before the policy runs on NaN features (no evaluation after the
+    update), whatever the rule's step or limit, and no checkpoint keeps those weights (one is due at
+    step 256, nor at the budget's end)."""
+    encoder = {"lr": 1e15, "fit_before_ppo": before_ppo, "abandon_loss": limit}
+    config = tiny_config(model="cnn-gn", steps=steps, checkpoint_every=256, encoder=encoder)
     run = RunFolder.create(config, tmp_path)
     summary = train(run)
     assert (summary["status"], summary["abandoned"]["step"]) == ("abandoned", 256)
     assert "weights are no longer finite after its update at step 256" in run.abandoned["reason"]
+    assert run.abandoned["abandon_loss"] is None  # no loss limit was the cause
     assert latest_checkpoint(run, config.n_envs) is None and not run.finished
-    assert "| rule off (weights not finite) |" in abandoned_markdown(abandoned_runs(tmp_path))
+    assert [row["step"] for row in run.eval_rows()] == [0, 256]  # 256: the last step before
+    assert "| none: weights not finite |" in abandoned_markdown(abandoned_runs(tmp_path))
 
 
 def test_a_run_is_judged_once_and_only_an_encoder_is_judged(tmp_path):

@@ -92,6 +92,11 @@ class EncoderPPO(PPO):
         with torch_threads(1):  # collection and evaluation: the env workers hold the cores
             return super().learn(*args, **kwargs)
 
+    def collect_rollouts(self, *args, **kwargs) -> bool:
+        # A diverged encoder ends training (SB3's learn then ends it as usual) before any
+        # callback or the policy runs on its NaN features.
+        return not self.encoder_diverged and super().collect_rollouts(*args, **kwargs)
+
     def train(self) -> None:
         with torch_threads(self.update_threads):
             if self.encoder_trainer is None:
@@ -109,7 +114,7 @@ class EncoderPPO(PPO):
             if self.encoder.fit_before_ppo:
                 self._fit_encoder(frames, targets)
                 if self.encoder_diverged:
-                    return  # no PPO on NaN features; AbandonFrozenEncoder stops the run
+                    return  # no PPO on NaN features, and no more rollouts
                 features = self.policy.image_features(frames)
             self.rollout_buffer.use_features(features)
             super().train()

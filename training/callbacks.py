@@ -116,10 +116,6 @@ class Checkpoints(BaseCallback):
         return True
 
 
-class EncoderDiverged(Exception):
-    """The encoder's weights are no longer finite: nothing can run the policy on its features."""
-
-
 class AbandonFrozenEncoder(BaseCallback):
     """The authors' restart rule: an encoder loss still above ``abandon_loss`` (or NaN) after
     the update that passes ``abandon_steps`` abandons the run; training stops at the next step.
@@ -131,8 +127,8 @@ class AbandonFrozenEncoder(BaseCallback):
     last update. A resume does not judge the update its checkpoint came after again.
 
     An update that leaves the encoder's weights not finite abandons the run whatever its step
-    or the rule's settings, and raises EncoderDiverged at the next rollout's start, before the
-    policy would run on NaN features.
+    or the rule's settings (judged at the end of training: EncoderPPO collects no more
+    rollouts); its record's ``abandon_loss`` is None, as no loss limit was its cause.
     """
 
     def __init__(self, config: EncoderConfig, rollout: int, run: RunFolder) -> None:
@@ -146,8 +142,6 @@ class AbandonFrozenEncoder(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         self._judge()
-        if self.record is not None and self.model.encoder_diverged:
-            raise EncoderDiverged(self.record["reason"])
 
     def _on_training_end(self) -> None:
         self._judge()
@@ -159,6 +153,7 @@ class AbandonFrozenEncoder(BaseCallback):
         self._judged = step
         loss, limit = self.model.encoder_loss, self.config.abandon_loss
         if self.model.encoder_diverged:
+            limit = None
             reason = (
                 f"the encoder's weights are no longer finite after its update at step {step:,} "
                 f"(loss {loss:.3g}; encoder.lr {self.config.lr:g}): its features are NaN"

@@ -20,6 +20,7 @@ import json
 import os
 import sys
 import traceback
+from collections import Counter
 from pathlib import Path
 
 from models.variants import VARIANTS
@@ -96,10 +97,9 @@ def trials(variants: list[dict], seeds: int, steps: int, **settings) -> list[Tra
                 options[group] = {**variant[group], **settings[group]}  # --set adds to the grid's
             preset = options.pop("preset", "table1")
             configs.append(train_config(preset, seed=seed, steps=steps, **options))
-    names = [c.name for c in configs]
-    twice = next((name for name in names if names.count(name) > 1), None)
+    twice = [name for name, n in Counter(c.name for c in configs).items() if n > 1]
     if twice:
-        raise ValueError(f"two of the grid's trials are the same, {twice}: a --set made them so")
+        raise ValueError(f"the grid names one trial twice, {twice[0]}: check --models and --set")
     return configs
 
 

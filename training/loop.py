@@ -23,7 +23,6 @@ from training.algorithm import build_model
 from training.callbacks import (
     AbandonFrozenEncoder,
     Checkpoints,
-    EncoderDiverged,
     Evaluation,
     Progress,
     StopOnSignal,
@@ -60,8 +59,9 @@ def train(
     ``callbacks``: more SB3 callbacks, called after ours (signals, the restart rule,
     evaluation, checkpoints, progress). One that stops training leaves a checkpoint of its
     rollout's start, as a signal does, and the status "stopped".
-    An image model whose encoder fails the authors' restart rule (``encoder.abandon_*``) is
-    abandoned: abandoned.json says why, the status is "abandoned", and it is not resumed.
+    An image model whose encoder fails the authors' restart rule (``encoder.abandon_*``), or
+    whose encoder's weights are no longer finite, is abandoned: abandoned.json says why, the
+    status is "abandoned", and it is not resumed.
     """
     with run.lock():
         abandoned = run.abandoned
@@ -134,8 +134,6 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
                 callback=callbacks,
                 reset_num_timesteps=False,
             )
-        except EncoderDiverged:  # abandoned (abandoned.json), before the policy ran on NaN
-            pass
         except SystemExit:  # a second signal: quit now, with the checkpoints written so far
             raise
         except BaseException:

@@ -331,10 +331,9 @@ def abandoned_markdown(abandoned: pd.DataFrame) -> str:
 
 
 def _limit(record) -> str:
-    """The rule's limit an abandoned record was judged by (none where the encoder diverged
-    with the rule off)."""
+    """The rule's limit an abandoned record was judged by (none where the encoder diverged)."""
     if record.abandon_loss is None or pd.isna(record.abandon_loss):
-        return "rule off (weights not finite)"
+        return "none: weights not finite"
     return f"{record.abandon_loss} after {record.abandon_steps:,} steps"
 
 

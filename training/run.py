@@ -38,7 +38,7 @@ ABANDONED_KEYS = {
     "step": (int,),
     "encoder_loss": (float, int, type(None)),
     "abandon_steps": (int,),
-    "abandon_loss": (float, int, type(None)),  # None: the rule was off (a diverged encoder)
+    "abandon_loss": (float, int, type(None)),  # None: a diverged encoder, not a loss limit
     "reason": (str,),
 }
 EVAL_FIELDS = ("step", "mean_return", "std_return", "mean_length", "success_rate")
