@@ -681,6 +681,16 @@ def test_atomic_path_keeps_the_old_file_when_a_write_fails(tmp_path):
     assert target.read_text() == "new"
 
 
+def test_atomic_path_gives_the_umasks_permissions(tmp_path):
+    old = os.umask(0o022)
+    try:
+        with atomic_path(tmp_path / "eval.csv") as tmp:
+            tmp.write_text("step\n")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "eval.csv").stat().st_mode & 0o777 == 0o644  # readable by a colleague
+
+
 def test_config_json_round_trip_keeps_the_task_whole(tmp_path):
     config = train_config("authors-code", env="iiwa", model="gn", node_actions="dedicated")
     assert (config.ppo.batch_size, config.ppo.n_epochs, config.ppo.lr_offset) == (64, 10, 0.2)
