@@ -6,7 +6,7 @@ TORCH ?= torch==2.13.0
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test lint train benchmark clean
+.PHONY: venv test test-fast lint train benchmark clean
 
 venv: $(STAMP)
 
@@ -22,18 +22,25 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest
 
+# The fast tier: lint and every test not marked slow (a few minutes); `make test` runs all.
+test-fast: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/pytest -m "not slow"
+
 lint: $(STAMP)
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-RUN := runs/planar-cnn-gn-seed0
+RUN := runs/planar-cnn-gn-table1-seed0
 
 # Ctrl-C checkpoints (after the current update) and exits; `make train` again continues.
+# The machine is the user's: the updates use every core (update_threads=none; BENCHMARKS.md).
 train: $(STAMP)
 	@if [ -f $(RUN)/config.json ]; then \
 		GRAPHREACH_RESUME_HINT="make train" $(BIN)/python -m training.train --resume $(RUN); \
 	else \
-		GRAPHREACH_RESUME_HINT="make train" $(BIN)/python -m training.train --env planar --model cnn-gn --steps 1000000 --seed 0 --out runs; \
+		GRAPHREACH_RESUME_HINT="make train" $(BIN)/python -m training.train --env planar --model cnn-gn --steps 1000000 --seed 0 --set update_threads=none --out runs; \
 	fi
 	@echo "results in $(RUN): eval.csv, tb/ (tensorboard --logdir $(RUN)/tb), best_model.zip"
 

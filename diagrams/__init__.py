@@ -6,12 +6,26 @@ of the task file's presets), ``render_mode`` (None | "rgb_array") and ``config``
 TaskConfig). ``gym.make("graphreach/Reach-v0", task="path/to/arm.task.toml")`` takes any task.
 """
 
+import importlib
+
 import gymnasium as gym
 
-from diagrams.builder import ReachDiagram, build_reach_diagram
 from diagrams.config import TASKS, CameraConfig, TaskConfig, presets, task_config
-from diagrams.env import ReachEnv
-from diagrams.kinematic_graph import KinematicGraph
+
+# Drake loads on first use, so that the configuration (``diagrams.config``, and the training
+# configuration built on it) imports without pydrake.
+_LAZY = {
+    "ReachDiagram": "diagrams.builder",
+    "build_reach_diagram": "diagrams.builder",
+    "ReachEnv": "diagrams.env",
+    "KinematicGraph": "diagrams.kinematic_graph",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'diagrams' has no attribute {name!r}")
 
 
 def env_id(task: str) -> str:

@@ -156,6 +156,81 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
     return value  # scalars: checked by check_fields
 
 
+def parse_settings(cls: type, items: list[str], flag: str = "--set") -> dict[str, Any]:
+    """``["a=1", "camera.b=true"]`` -> ``{"a": 1, "camera": {"b": True}}``, each value converted
+    by its field's annotation in ``cls`` (``parse_setting``); errors name the key."""
+    settings: dict[str, Any] = {}
+    for item in items:
+        key, equals, text = item.partition("=")
+        if not equals or not key:
+            raise ValueError(f"{flag} {item!r}: expected KEY=VALUE")
+        *groups, name = key.split(".")
+        owner, table = cls, settings
+        for group in groups:
+            owner = _field_hints(owner, key, flag).get(group)
+            if not dataclasses.is_dataclass(owner):
+                raise ValueError(f"{flag} {key}: {group} is not a table of settings")
+            table = table.setdefault(group, {})
+        hint = _field_hints(owner, key, flag).get(name)
+        if hint is None or dataclasses.is_dataclass(hint):
+            valid = ", ".join(_field_hints(owner, key, flag))
+            raise ValueError(f"unknown setting {key!r} in {flag}; valid here: {valid}")
+        try:
+            table[name] = parse_setting(text, hint, key)
+        except ValueError as error:
+            raise ValueError(f"{flag} {item}: {error}") from None
+    return settings
+
+
+def _field_hints(cls: Any, key: str, flag: str) -> dict[str, Any]:
+    if not dataclasses.is_dataclass(cls):
+        raise ValueError(f"{flag} {key}: not a setting")
+    return typing.get_type_hints(cls)
+
+
+def parse_setting(text: str, hint: Any, where: str) -> Any:
+    """Command-line ``text`` as a value of the annotation ``hint``: bools true/false, ints also
+    as 1e6 or 1_000_000, ``none`` for an optional setting, tuples comma-separated."""
+    lowered = text.strip().lower()
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (types.UnionType, typing.Union):
+        if lowered == "none" and type(None) in args:
+            return None
+        (hint,) = [a for a in args if a is not type(None)]
+        origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin is tuple:
+        items = [item for item in text.split(",") if item.strip()]
+        hints = args[:1] * len(items) if args[-1:] == (Ellipsis,) else args
+        if len(hints) != len(items):
+            raise ValueError(f"{where} takes {len(hints)} comma-separated values, not {text!r}")
+        return tuple(parse_setting(t, h, where) for t, h in zip(items, hints, strict=True))
+    try:
+        if hint is bool:
+            return {"true": True, "false": False}[lowered]
+        if hint is int:
+            number = float(text)
+            if not number.is_integer():
+                raise ValueError
+            return int(number)
+        if hint is float:
+            return float(text)
+    except (ValueError, KeyError, OverflowError):
+        kind = {bool: "true or false", int: "an integer", float: "a number"}[hint]
+        raise ValueError(f"{where} takes {kind}, not {text!r}") from None
+    if hint is str:
+        return text
+    raise ValueError(f"{where} cannot be set from the command line")
+
+
+def replace_settings(config: Any, settings: dict[str, Any]) -> Any:
+    """``config`` with ``settings`` (``parse_settings``'s nested dicts) in place."""
+    changes = {
+        key: replace_settings(getattr(config, key), value) if isinstance(value, dict) else value
+        for key, value in settings.items()
+    }
+    return dataclasses.replace(config, **changes)
+
+
 def check_fields(config: Any) -> None:
     """Raise a ValueError naming the field whose value is not of its declared scalar type."""
     hints = typing.get_type_hints(type(config))

@@ -12,7 +12,6 @@ a task's scale: what a competent reach scores under its control period, limits a
 from __future__ import annotations
 
 import argparse
-import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 
@@ -21,7 +20,7 @@ from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.solvers import Solve
 
 from diagrams.builder import END_EFFECTOR_FRAME, TARGET_FRAME
-from diagrams.config import TaskConfig, task_config
+from diagrams.config import TaskConfig, parse_settings, replace_settings, task_config
 from diagrams.env import ReachEnv
 
 
@@ -38,6 +37,10 @@ class ScriptedReach:
         self._end_effector = built.plant.GetFrameByName(END_EFFECTOR_FRAME, built.robot)
         self._target_frame = built.plant.GetFrameByName(TARGET_FRAME, built.target)
         self._joints = [joint.position_start() for joint in built.controlled_joints]
+        target_joints = (
+            built.plant.get_joint(i) for i in built.plant.GetJointIndices(built.target)
+        )
+        self._target_q = sorted(j.position_start() for j in target_joints if j.num_positions())
         self._limits = np.asarray(built.velocity_limits)
         self._radius = margin * env.config.success_distance
         self._step = env.config.control_period
@@ -45,12 +48,24 @@ class ScriptedReach:
         self._target: np.ndarray | None = None
         self._goal = np.zeros(len(self._joints))
 
-    def __call__(self, info: dict) -> np.ndarray:
-        """The action for the state ``info`` (the env's last info) describes."""
+    def __call__(self, info: dict, aim: np.ndarray | None = None) -> np.ndarray:
+        """The action for the state ``info`` (the env's last info) describes, towards the
+        target, or towards ``aim`` (x, y) if given (an estimate of it: the goal is solved again
+        when the estimate moves by more than ``REAIM`` metres; the arm stays where it is while
+        no pose reaches the estimate)."""
         q = self._plant.GetPositions(self._live)
-        if self._target is None or not np.array_equal(self._target, info["target_position"]):
-            self._target = np.array(info["target_position"])
-            self._goal = self._solve(q)
+        target = np.array(info["target_position"]) if aim is None else np.asarray(aim, float)
+        if aim is not None:
+            q[self._target_q] = target
+        tolerance = 0.0 if aim is None else REAIM
+        if self._target is None or not _near(self._target, target, tolerance):
+            self._target = target
+            try:
+                self._goal = self._solve(q)
+            except RuntimeError:
+                if aim is None:
+                    raise
+                self._goal = q[self._joints]  # an estimate no pose reaches: stay
         # Full speed until a step or two from the goal, then proportionally.
         travel = (self._goal - q[self._joints]) / (self._limits * 2.0 * self._step)
         return self._speed * np.clip(travel, -1.0, 1.0)
@@ -70,6 +85,13 @@ class ScriptedReach:
         if not result.is_success():
             raise RuntimeError(f"inverse kinematics found no pose reaching {self._target}")
         return result.GetSolution(variables)[self._joints]
+
+
+REAIM = 0.01  # m: an estimated target that moves less than this keeps the goal pose
+
+
+def _near(a: np.ndarray, b: np.ndarray, tolerance: float) -> bool:
+    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= tolerance))
 
 
 def scripted_episode(
@@ -138,20 +160,6 @@ def image_statistics(config: TaskConfig, episodes: int = 20, seed: int = 0) -> t
     return float(grey.mean()), float(grey.std())
 
 
-def parse_overrides(items: list[str]) -> dict:
-    """``["control_period=0.01", "max_steps=300"]`` -> TaskConfig overrides (TOML values)."""
-    overrides = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
-        try:
-            overrides[key] = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            overrides[key] = text  # a bare word: a string
-    return overrides
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="planar", help="a task name or a task file")
@@ -166,10 +174,10 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     args = parser.parse_args(argv)
     try:
-        overrides = parse_overrides(args.set)
-        if "control_period" in overrides:  # one plant step per control step, as the tasks ship
-            overrides.setdefault("plant_time_step", overrides["control_period"])
-        config = task_config(args.env, args.preset, **overrides)
+        settings = parse_settings(TaskConfig, args.set)
+        if "control_period" in settings:  # one plant step per control step, as the tasks ship
+            settings.setdefault("plant_time_step", settings["control_period"])
+        config = replace_settings(task_config(args.env, args.preset), settings)
         if args.image_statistics:
             mean, std = image_statistics(config, args.episodes, args.seed)
             print(f"pixel_mean = {mean:.3f}\npixel_std = {std:.3f}")

@@ -29,6 +29,21 @@ def sample_target(config: TaskConfig, rng: np.random.Generator) -> np.ndarray:
     return np.array([radius * np.cos(angle), radius * np.sin(angle)])
 
 
+def ring_edges(config: TaskConfig, rings: int = 4) -> np.ndarray:
+    """Edges of ``rings`` rings of equal width over the targets' distances from the base."""
+    low, high = config.target_radius
+    if config.target_sampler == "signed-radius":
+        low, high = 0.0, max(abs(low), abs(high))
+    return np.linspace(low, high, rings + 1)
+
+
+def ring_of(config: TaskConfig, targets: np.ndarray, rings: int = 4) -> np.ndarray:
+    """The ring (0: nearest) of each target (x, y), ``ring_edges``' rings."""
+    radius = np.linalg.norm(np.asarray(targets, dtype=float).reshape(-1, 2), axis=1)
+    index = np.searchsorted(ring_edges(config, rings), radius, side="right") - 1
+    return np.clip(index, 0, rings - 1)
+
+
 class ReachTask(LeafSystem):
     """Reward and observations of the reaching task, from the plant's body poses and state.
 

@@ -12,11 +12,20 @@ from training.loop import train
 from training.run import RunFolder
 
 ROOT = Path(__file__).resolve().parents[1]
-# The tiny settings on the command line: 4 envs x 64 steps a rollout.
+# The tiny settings on the command line: 4 envs x 64 steps a rollout, the paper's PPO (4 epochs:
+# faster than table1's 10).
 TINY_ARGS = [
+    "--preset", "paper",
     "--set", "n_steps=64", "--set", "batch_size=64", "--set", "eval_episodes=4",
     "--set", "eval_every=512", "--set", "checkpoint_every=256", "--n-envs", "4",
 ]  # fmt: skip
+
+
+def cli_run_dir(out: Path, *args: str) -> Path:
+    """The run folder ``python -m training.train ARGS --out OUT`` makes (its default name)."""
+    from training.train import config_from_args, parser
+
+    return Path(out) / config_from_args(parser().parse_args(list(args))).name
 
 
 def tiny_config(**overrides) -> TrainConfig:

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 
 from training.config import parse_settings, train_config
-from training.experiment import GRIDS, TASKS, main, other_settings, trial_state, trials
+from training.experiment import GRIDS, TABLE1_TASKS, main, other_settings, trial_state, trials
 from training.export_results import main as export_main
 from training.report import main as report_main
 from training.run import RunFolder
@@ -17,16 +17,28 @@ TINY = [
 ]  # fmt: skip
 
 
+def tiny_name(model: str, seed: int, args: list[str] = TINY) -> str:
+    """The run folder of a planar trial of a grid run with ``args``' settings."""
+    settings = parse_settings([args[i + 1] for i, arg in enumerate(args) if arg == "--set"])
+    grid = [{"env": "planar", "model": model}]
+    return trials(grid, seeds=[seed], steps=256, **settings)[0].name
+
+
 def test_named_grids_expand_to_their_trials_seed_by_seed():
     configs = trials(GRIDS["ablation-node-actions"], seeds=2, steps=1000)
     assert [(c.env, c.model, c.node_actions, c.seed) for c in configs] == [
-        ("iiwa", "gn", mode, seed) for seed in (0, 1) for mode in ("pooled", "shared", "dedicated")
+        (env, "gn", mode, seed)
+        for seed in (0, 1)
+        for mode in ("pooled", "shared", "dedicated")
+        for env in TABLE1_TASKS
     ]
     settings = {(c.preset, c.ppo.batch_size, c.ppo.n_epochs, c.ppo.lr_offset) for c in configs}
     assert settings == {("table1", 64, 10, 0.2)}
     assert len(trials(GRIDS["table1-planar"], seeds=5, steps=1)) == 25
     state = trials(GRIDS["table1-state"], seeds=5, steps=1)
-    assert {(c.env, c.model) for c in state} == {(e, m) for e in TASKS for m in ("gn", "mlp")}
+    assert {(c.env, c.model) for c in state} == {
+        (e, m) for e in TABLE1_TASKS for m in ("gn", "mlp")
+    }
     assert [c.seed for c in state[:4]] == [0] * 4  # every cell's first seed comes first
     presets = trials(GRIDS["ppo-presets"], seeds=2, steps=1)
     assert {(c.env, c.preset, c.ppo.batch_size) for c in presets} == {
@@ -37,13 +49,14 @@ def test_named_grids_expand_to_their_trials_seed_by_seed():
     # grid's encoder settings instead of replacing them.
     orders = trials(GRIDS["ablation-encoder-order"], seeds=1, steps=1, encoder={"lr": 1e-4})
     assert [(c.name, c.encoder.fit_before_ppo, c.encoder.lr) for c in orders] == [
-        ("planar-cnn-gn-table1-seed0", True, 1e-4),
-        ("iiwa-cnn-gn-table1-seed0", True, 1e-4),
-        ("planar-cnn-gn-encoder-after-ppo-table1-seed0", False, 1e-4),
-        ("iiwa-cnn-gn-encoder-after-ppo-table1-seed0", False, 1e-4),
+        ("planar-cnn-gn-table1-encoder.lr=0.0001-seed0", True, 1e-4),
+        ("iiwa-cnn-gn-table1-encoder.lr=0.0001-seed0", True, 1e-4),
+        ("planar-cnn-gn-encoder-after-ppo-table1-encoder.lr=0.0001-seed0", False, 1e-4),
+        ("iiwa-cnn-gn-encoder-after-ppo-table1-encoder.lr=0.0001-seed0", False, 1e-4),
     ]
 
 
+@pytest.mark.slow
 def test_a_grid_without_an_address_runs_its_own_ray_beside_a_running_cluster(tmp_path):
     """Regression: with a cluster on the machine (as `ray start` leaves one), ray.init() without
     an address joined it and refused num_cpus, so the grid failed at once."""
@@ -55,18 +68,21 @@ def test_a_grid_without_an_address_runs_its_own_ray_beside_a_running_cluster(tmp
         assert main([*args, *TINY]) == 0
     finally:
         cluster.shutdown()
-    assert trial_state(tmp_path / "planar-mlp-table1-seed0") == "finished"
+    assert trial_state(tmp_path / tiny_name("mlp", 0)) == "finished"
 
 
+@pytest.mark.slow
 def test_tiny_grid_on_local_ray_produces_table_and_figures(tmp_path, capsys):
     out = tmp_path / "grid"
     args = ["--env", "planar", "--models", "gn,mlp", "--seeds", "2", "--out", str(out), *TINY]
     assert main(args) == 0
-    names = [f"planar-{m}-table1-seed{s}" for m in ("gn", "mlp") for s in (0, 1)]
+    names = [tiny_name(m, s) for m in ("gn", "mlp") for s in (0, 1)]
     assert all(trial_state(out / name) == "finished" for name in names)
     assert report_main([str(out), "--out", str(tmp_path / "results")]) == 0
     table = (tmp_path / "results" / "table1.md").read_text()
-    assert "| planar | gn | 2 (2) |" in table and "| planar | mlp | 2 (2) |" in table
+    labels = [RunFolder(out / tiny_name(m, 0)).config.key.label for m in ("gn", "mlp")]
+    assert labels[0].startswith("gn {n_envs=2, n_steps=64")  # the tiny settings, named
+    assert all(f"| planar | {label} | 2 (2) |" in table for label in labels)
     assert (tmp_path / "results" / "curves_planar.png").exists()
     # Rerunning skips the finished trials; a longer --steps trains them on.
     capsys.readouterr()
@@ -76,23 +92,27 @@ def test_tiny_grid_on_local_ray_produces_table_and_figures(tmp_path, capsys):
     assert main(longer) == 0
     assert "skipped" not in capsys.readouterr().out
     assert all(trial_state(out / name, 512) == "finished" for name in names)
-    # A finished trial of another experiment is not taken for this one's; other workers are.
-    assert main([*longer, "--set", "eval_episodes=3"]) == 1
-    assert capsys.readouterr().out.count("was run with other settings") == 4
+    # Other workers are the same trials; a folder holding another experiment under this
+    # one's name (its config.json edited) is refused, not taken for it.
     assert main([*longer, "--set", "workers=1"]) == 0
     assert capsys.readouterr().out.count("skipped (finished)") == 4
+    edited = RunFolder(out / names[0])
+    edited.set_config(edited.config.replace(eval_seed=7))
+    assert main(longer) == 1
+    assert capsys.readouterr().out.count("was run with other settings") == 1
 
 
+@pytest.mark.slow
 def test_failed_trial_is_reported_and_the_others_go_on(tmp_path, capsys):
     out = tmp_path / "grid"
-    broken = out / "planar-mlp-table1-seed0"
+    broken = out / tiny_name("mlp", 0)
     broken.mkdir(parents=True)
     (broken / "config.json").write_text("{broken")  # looks interrupted, cannot be resumed
     args = ["--env", "planar", "--models", "mlp", "--seeds", "2", "--out", str(out), *TINY]
     assert main([*args, "--set", "workers=0"]) == 1  # --set workers=0 is a setting like others
     captured = capsys.readouterr()
-    assert "planar-mlp-table1-seed0: FAILED" in captured.out
-    assert trial_state(out / "planar-mlp-table1-seed1") == "finished"
+    assert f"{tiny_name('mlp', 0)}: FAILED" in captured.out
+    assert trial_state(out / tiny_name("mlp", 1)) == "finished"
 
 
 def test_which_differences_make_another_experiment():
@@ -113,16 +133,17 @@ def test_which_differences_make_another_experiment():
     assert other_settings(cnn.replace(encoder=algorithm1), cnn)
 
 
+@pytest.mark.slow
 def test_an_abandoned_trial_is_replaced_by_its_cells_next_seed(tmp_path, capsys):
     out = tmp_path / "grid"
     args = ["--env", "planar", "--models", "cnn-gn", "--out", str(out), *TINY]
-    names = [f"planar-cnn-gn-table1-seed{s}" for s in range(4)]
+    names = [tiny_name("cnn-gn", s) for s in range(4)]
     # A limit of 0 abandons every seed: seed 0, then seed 1 in its place; then the cell fails.
     rule = ["--set", "encoder.abandon_steps=1", "--set", "encoder.abandon_loss=0"]
     assert main([*args, "--seeds", "1", *rule]) == 1
     output = capsys.readouterr().out
     assert f"{names[0]}: abandoned at step 128" in output and f"{names[1]}: abandoned" in output
-    assert "planar-cnn-gn-table1 (cell): FAILED 2 seeds abandoned" in output
+    assert f"{names[0].removesuffix('-seed0')} (cell): FAILED 2 seeds abandoned" in output
     assert "0 of 0 trials done" in output
     assert [trial_state(out / n) for n in names] == ["abandoned"] * 2 + ["new"] * 2
     # Two seeds asked, under the authors' rule (not reached in 256 steps): the abandoned
@@ -134,13 +155,15 @@ def test_an_abandoned_trial_is_replaced_by_its_cells_next_seed(tmp_path, capsys)
     # The report leaves them out of the table and lists them; the export keeps their records.
     assert report_main([str(out), "--out", str(tmp_path / "results")]) == 0
     table = (tmp_path / "results" / "table1.md").read_text()
-    assert "| planar | cnn-gn | 2 (2) |" in table
-    assert "| planar | cnn-gn | 0 | 128 |" in table and "| planar | cnn-gn | 1 | 128 |" in table
+    label = RunFolder(out / names[0]).config.key.label
+    assert f"| planar | {label} | 2 (2) |" in table
+    assert f"| planar | {label} | 0 | 128 |" in table and f"| planar | {label} | 1 | 128 |" in table
     assert export_main([str(out), str(tmp_path / "records")]) == 0
     assert (tmp_path / "records" / names[0] / "abandoned.json").exists()
     assert (tmp_path / "records" / names[3] / "eval.csv").exists()
 
 
+@pytest.mark.slow
 def test_a_replacement_seed_abandoned_before_is_replaced_in_turn(tmp_path, capsys):
     """Regression: a rerun replaced abandoned seed 0 by seed 2, abandoned too, then by seed 2
     again (the next seed was counted after the replacement), and gave the cell up."""
@@ -155,15 +178,16 @@ def test_a_replacement_seed_abandoned_before_is_replaced_in_turn(tmp_path, capsy
     assert main(args) == 0
     output = capsys.readouterr().out
     assert output.count("seed2: abandoned") == 1 and "2 of 2 trials done" in output
-    states = [trial_state(out / f"planar-cnn-gn-table1-seed{s}") for s in range(4)]
+    states = [trial_state(out / tiny_name("cnn-gn", s)) for s in range(4)]
     assert states == ["abandoned", "finished", "abandoned", "finished"]
 
 
 def test_bad_grid_arguments(capsys):
     assert main(["--out", "x"]) == 2
     assert "give --grid, or --env and --models" in capsys.readouterr().err
-    assert main(["--grid", "table1-state", "--out", "x", "--seeds", "0"]) == 2
-    assert "--seeds must be at least 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--grid", "table1-state", "--out", "x", "--seeds", "0"])
+    assert "'0' names no seed" in capsys.readouterr().err
     assert main(["--grid", "table1-state", "--out", "x", "--set", "seed=3"]) == 2
     assert "--set seed: the grid sets it" in capsys.readouterr().err
     # A setting that makes a grid's variants alike would run two trials in one folder.
@@ -185,6 +209,7 @@ def test_bad_grid_arguments(capsys):
         main(["--grid", "table2", "--out", "x"])
 
 
+@pytest.mark.slow
 def test_grid_on_a_two_node_cluster_survives_a_killed_worker_node(tmp_path):
     """Two Ray nodes on this machine (a head and a worker, one CPU each, as ``ray start
     --head`` and ``ray start --address`` make them), the grid driven by ``--address``; the
@@ -213,7 +238,7 @@ def test_grid_on_a_two_node_cluster_survives_a_killed_worker_node(tmp_path):
     )
     try:
         deadline = time.monotonic() + 240
-        names = [f"planar-mlp-table1-seed{s}" for s in (0, 1)]
+        names = [tiny_name("mlp", s, args) for s in (0, 1)]
         while not all(any((out / n / "checkpoints").glob("step_*.zip")) for n in names):
             assert time.monotonic() < deadline and process.poll() is None, process.stdout.read()
             time.sleep(0.5)
@@ -228,3 +253,14 @@ def test_grid_on_a_two_node_cluster_survives_a_killed_worker_node(tmp_path):
     assert all(trial_state(out / n, 3072) == "finished" for n in names)
     sessions = [len(list((out / n / "monitor").glob("*.monitor.csv"))) for n in names]
     assert max(sessions) == 2, sessions  # the killed trial was resumed in a second session
+
+
+def test_a_grid_takes_any_task_and_a_range_of_seeds(tmp_path, capsys):
+    configs = trials([{"env": "panda", "model": "gn"}], seeds=range(1, 3), steps=1)
+    assert [(c.task.name, c.seed) for c in configs] == [("panda", 1), ("panda", 2)]
+    out = str(tmp_path / "grid")
+    assert main(["--env", "nosuch", "--models", "gn", "--seeds", "1-4", "--out", out]) == 2
+    assert "unknown task 'nosuch'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--env", "panda", "--models", "gn", "--seeds", "4-1", "--out", out])
+    assert "'4-1' names no seed" in capsys.readouterr().err

@@ -49,6 +49,7 @@ def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, encoder=None,
     return model
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("variant", "options"), CASES)
 def test_each_variant_trains_one_ppo_update(variant, options):
     model = _ppo(variant, algorithm=PPO, **options)
@@ -68,6 +69,7 @@ def test_iiwa_cnn_gn_trains_one_ppo_update():
     assert model.num_timesteps == 128
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("variant", "options"), [("cnn-gn", {}), ("gn", {"node_actions": "dedicated"})]
 )
@@ -112,6 +114,7 @@ def _rows_of(rows: th.Tensor, table: th.Tensor, atol: float = 1e-5) -> bool:
     return bool((distances.min(dim=1).values < atol).all())
 
 
+@pytest.mark.slow
 def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
     """Tested through EncoderPPO itself: in Algorithm 1's order (the encoder trains after PPO),
     PPO's minibatches carry the features the encoder had at the rollout's end, not the frames."""
@@ -167,10 +170,11 @@ def test_presets_fit_the_encoder_in_their_own_order(preset, before_ppo):
     assert overridden.encoder.fit_before_ppo is not before_ppo
     # The other order is an ablation of an image model, named as one; a state model has none.
     order = "encoder-before-ppo" if not before_ppo else "encoder-after-ppo"
-    assert order in overridden.cell and overridden.encoder_order.replace(" ", "-").lower() == order
-    assert train_config(preset).encoder_order is None
+    assert order in overridden.cell and order not in train_config(preset).cell
+    words = order.replace("-", " ").replace("ppo", "PPO")
+    assert overridden.key.label.startswith(f"cnn-gn ({words})")
     state = train_config(preset, model="gn", encoder={"fit_before_ppo": not before_ppo})
-    assert state.encoder_order is None and state.cell == train_config(preset, model="gn").cell
+    assert state.cell == train_config(preset, model="gn").cell
 
 
 class _ForwardOnOtherFrames(BaseCallback):

@@ -66,9 +66,11 @@ def test_table_mean_and_std_over_seeds_by_hand(tmp_path):
     row = summary[summary.model == "cnn-gn"].iloc[0]
     finals = np.array([250.0, 230.0])  # 750 / 3 and 690 / 3
     assert row.return_mean == pytest.approx(finals.mean())  # 240
-    assert row.return_std == pytest.approx(10.0)  # population std over seeds
+    assert row.return_std == pytest.approx(10.0 * np.sqrt(2))  # over seeds, ddof = 1
     assert row.steps_to_threshold_mean == pytest.approx(175_000)
-    assert row.steps_to_threshold_std == pytest.approx(25_000)
+    assert row.steps_to_threshold_std == pytest.approx(25_000 * np.sqrt(2))
+    # The 95 % t-interval: 240 +- t(0.975, 1) * 10 = 240 +- 127.06.
+    assert (row.return_ci_low, row.return_ci_high) == pytest.approx((112.94, 367.06), abs=0.01)
     assert row.seeds == 2 and row.steps == 300_000
     assert list(summary.model) == ["cnn-gn", "mlp"]  # the paper's column order
 
@@ -89,7 +91,8 @@ def test_mean_curve_by_hand(tmp_path):
 
     curve = mean_curve(find_runs(tmp_path))
     assert list(curve.step) == [0, 50_000, 100_000, 150_000, 200_000, 250_000]
-    assert curve["mean"].iloc[2] == pytest.approx(100.0) and curve["std"].iloc[2] == 50.0
+    assert curve["mean"].iloc[2] == pytest.approx(100.0)
+    assert curve["std"].iloc[2] == pytest.approx(50.0 * np.sqrt(2))  # 150 and 50, ddof = 1
 
 
 def test_report_writes_table_and_figures(tmp_path):
@@ -102,11 +105,11 @@ def test_report_writes_table_and_figures(tmp_path):
     assert not list(out.glob("curves_planar_*"))  # no ablation runs, no ablation figures
     # 250 over 200k-300k (240, 250, 260), +- the within-run std of those three.
     assert (
-        "| planar | cnn-gn | 1 (1) | 300,000 | 250.0 +- 8.2 | 8.2 | 0.0 | - |"
+        "| planar | cnn-gn | 1 (1) | 300,000 | 250.0 +- 8.2 | 8.2 | - | - |"
         in (out / "table1.md").read_text()
     )
     findings = (out / "findings.md").read_text()
-    assert "2D: CNN-GN matches GN" in findings and "inconclusive (under 2 seeds)" in findings
+    assert "2D: CNN-GN matches GN" in findings and "inconclusive (under 3 seeds)" in findings
 
 
 def test_ablation_runs_get_a_figure_of_their_own(tmp_path):
@@ -136,22 +139,17 @@ def test_one_unreadable_run_is_skipped_and_named(tmp_path, capsys):
     assert (tmp_path / "out" / "table1.md").exists()
 
 
-def test_iiwa_scale_free_claim_is_judged_against_the_scripted_reach(tmp_path):
-    # iiwa GN at 1.1x the scripted reach's cost from the start, MLP at 2x: only GN is near-optimal.
+@pytest.mark.slow
+def test_the_scripted_reach_gives_each_row_its_scale_and_one_seed_is_inconclusive(tmp_path):
     scripted = reference_score(task_config("iiwa"), episodes=100).mean_return
     steps = range(0, 600_001, 100_000)
-    _write_run(tmp_path, "gn", 0, [(s, 1.1 * scripted, 1.0) for s in steps], "iiwa", 600_000)
+    _write_run(tmp_path, "gn", 0, [(s, -62.0, 1.0) for s in steps], "iiwa", 600_000)
     _write_run(tmp_path, "mlp", 0, [(s, 2.0 * scripted, 1.0) for s in steps], "iiwa", 600_000)
     runs = find_runs(tmp_path)
     assert table(runs, 100_000, None).scripted_reach.tolist() == pytest.approx([scripted] * 2)
     verdicts = findings(runs, 100_000).set_index("claim").verdict
-    assert (
-        verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "reproduced (1 seed)"
-    )
-    assert (
-        verdicts["3D: MLP near-optimal after 400-500k steps (scale-free)"]
-        == "not reproduced (1 seed)"
-    )
+    assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (1 seed)"
+    assert verdicts["Table 1 iiwa gn: -61"] == "inconclusive (1 seed)"
 
 
 def test_runs_of_another_env_setting_are_labelled_apart(tmp_path, capsys):
@@ -178,7 +176,8 @@ def test_the_camera_marks_only_models_that_see(tmp_path):
     camera = dataclasses.replace(config.task.camera, pixel_mean=0.885, pixel_std=0.14)
     assert label_of(config.replace(task=config.task.replace(camera=camera))) == "gn"
     cnn = train_config("table1", env="iiwa", model="cnn-gn")
-    assert label_of(cnn.replace(task=cnn.task.replace(camera=camera))) == "cnn-gn {camera}"
+    changed = "cnn-gn {camera.pixel_mean=0.885, camera.pixel_std=0.14}"
+    assert label_of(cnn.replace(task=cnn.task.replace(camera=camera))) == changed
 
 
 def test_the_order_of_the_encoder_fit_marks_an_image_run_of_the_other_order():
@@ -214,20 +213,27 @@ def test_other_runs_and_dotted_task_names_get_their_own_figures(tmp_path):
     ]  # fmt: skip
 
 
-def test_band_verdicts_on_two_seeds_carry_no_one_seed_mark(tmp_path):
+def test_band_verdicts_need_three_seeds(tmp_path):
     steps = range(0, 600_001, 100_000)
     for seed in (0, 1):
         _write_run(tmp_path, "gn", seed, [(s, -62.0, 1.0) for s in steps], "iiwa", 600_000)
     verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
+    assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (2 seeds)"
+    _write_run(tmp_path, "gn", 2, [(s, -62.0, 1.0) for s in steps], "iiwa", 600_000)
+    verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
     assert verdicts["3D: GN near -60 after 400-500k steps"] == "reproduced"
 
 
-def test_no_cost_ratio_against_a_scripted_reach_that_is_not_a_cost(tmp_path):
-    steps = range(0, 600_001, 100_000)
-    _write_run(tmp_path, "gn", 0, [(s, -28.0, 1.0) for s in steps], "iiwa", 600_000)
-    runs = [dataclasses.replace(r, reference=5.0) for r in find_runs(tmp_path)]
-    verdicts = findings(runs, 100_000).set_index("claim").verdict
-    assert verdicts["3D: GN near-optimal after 400-500k steps (scale-free)"] == "pending"
+def test_the_verdict_rule_is_the_papers_mean_inside_our_t_interval_by_hand():
+    from training.report import against_paper, t_interval
+
+    # 250, 260, 270: mean 260, sem 10 / sqrt(3), t(0.975, 2) = 4.303: 260 +- 24.84.
+    assert t_interval(np.array([250.0, 260.0, 270.0])) == pytest.approx((235.16, 284.84), abs=0.01)
+    assert against_paper(np.array([250.0, 260.0, 270.0]), 262) == "reproduced"
+    # 270, 275, 280: 275 +- 12.42, which leaves out 262.
+    assert against_paper(np.array([270.0, 275.0, 280.0]), 262).startswith("not reproduced (higher")
+    assert against_paper(np.array([270.0, 275.0]), 262) == "inconclusive (2 seeds)"
+    assert against_paper(np.array([]), 262) == "pending"
 
 
 def test_a_table1_cell_off_the_papers_mean_says_which_side(tmp_path):

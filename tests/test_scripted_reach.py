@@ -50,6 +50,13 @@ def test_bad_speed_and_settings_are_named(capsys):
     with pytest.raises(SystemExit):
         main(["--env", "planar", "--episodes", "1", "--set", "control_perod=0.01"])
     assert "control_perod" in capsys.readouterr().err
+    # One dialect with training's --set: by each field's annotation, camera.* nested.
+    with pytest.raises(SystemExit):
+        main(["--env", "planar", "--episodes", "1", "--set", "max_steps=1.5"])
+    assert "max_steps takes an integer, not '1.5'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--env", "planar", "--episodes", "1", "--set", "camera.height=-1"])
+    assert "height must be positive" in capsys.readouterr().err
 
 
 def test_command_line_prints_the_score(capsys):
@@ -61,3 +68,28 @@ def test_image_statistics_on_the_command_line(capsys):
     assert main(["--env", "planar", "--episodes", "2", "--image-statistics"]) == 0
     mean, std = (float(line.split("=")[1]) for line in capsys.readouterr().out.splitlines())
     assert 0.85 < mean < 0.95 and 0.03 < std < 0.15  # a light background, a few dark links
+
+
+@pytest.mark.parametrize("task", ["planar", "iiwa"])
+def test_the_reach_goes_where_it_is_aimed(task):
+    """Aimed at an estimate of the target, the reach ends at the estimate, not the target."""
+    env = diagrams.ReachEnv(task, camera=False)
+    reach = ScriptedReach(env)
+    target, aim = np.array([0.5, 0.3]), np.array([-0.3, 0.5])
+    _, info = env.reset(options={"target": target})
+    for _ in range(150):
+        _, _, terminated, _, info = env.step(reach(info, aim=aim))
+        assert not terminated  # the true target is 0.82 m from the aim
+    end = info["end_effector"][:2]
+    assert np.linalg.norm(end - aim) < 0.2 < np.linalg.norm(end - target)
+    _, info = env.reset(options={"target": target})  # aimed at the truth again
+    steps = 0
+    while not info["is_success"]:
+        _, _, _, _, info = env.step(reach(info))
+        steps += 1
+    assert steps < 150
+    # An estimate no pose reaches (5 m out): the arm stays, where the true target would raise.
+    _, info = env.reset(options={"target": target})
+    action = ScriptedReach(env)(info, aim=np.array([5.0, 5.0]))
+    np.testing.assert_allclose(action, 0.0, atol=1e-12)
+    env.close()

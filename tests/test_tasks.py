@@ -9,12 +9,13 @@ import pytest
 
 import diagrams
 from diagrams.builder import build_reach_diagram
+from tests.helpers import cli_run_dir
 from training.evaluate import main as evaluate_main
 from training.run import RunFolder
 from training.train import main as train_main
 
 TINY = [
-    "--steps", "128", "--n-envs", "2", "--workers", "0", "--set", "n_steps=64",
+    "--preset", "paper", "--steps", "128", "--n-envs", "2", "--workers", "0", "--set", "n_steps=64",
     "--set", "batch_size=64", "--set", "eval_every=128", "--set", "eval_episodes=2",
 ]  # fmt: skip
 
@@ -75,13 +76,15 @@ def test_panda_kinematics_graph_and_initial_pose():
     np.testing.assert_allclose(info["end_effector"], [0.30689, 0, 0.59028], atol=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", ["planar3", "panda"])
 def test_the_new_arms_train_through_the_cli(tmp_path, task):
     assert train_main(["--env", task, "--model", "gn", "--out", str(tmp_path), *TINY]) == 0
-    run = RunFolder(tmp_path / f"{task}-gn-seed0")
+    run = RunFolder(cli_run_dir(tmp_path, "--env", task, "--model", "gn", *TINY))
     assert run.finished and run.config.task.name == task
 
 
+@pytest.mark.slow
 def test_an_unregistered_task_file_trains_evaluates_and_resumes(tmp_path):
     """A task file elsewhere, with its SDF beside it; config.json keeps the task whole."""
     arm = tmp_path / "arm"
@@ -97,7 +100,7 @@ def test_an_unregistered_task_file_trains_evaluates_and_resumes(tmp_path):
                          .replace("max_steps = 300 ", "max_steps = 40 "))  # fmt: skip
     out = tmp_path / "runs"
     assert train_main(["--env", str(task_file), "--model", "mlp", "--out", str(out), *TINY]) == 0
-    run_dir = out / "my_arm-mlp-seed0"
+    run_dir = cli_run_dir(out, "--env", str(task_file), "--model", "mlp", *TINY)
     saved = json.loads((run_dir / "config.json").read_text())["task"]
     assert saved["robot_sdf"] == str(arm / "my_arm.sdf") and saved["max_steps"] == 40
     task_file.unlink()  # the run needs only its own folder (and the SDF) from here on

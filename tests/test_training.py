@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import diagrams
 from diagrams.config import task_config
-from tests.helpers import TINY_ARGS, rows, tiny_config, train_process, trained_run
+from tests.helpers import TINY_ARGS, cli_run_dir, rows, tiny_config, train_process, trained_run
 from training.algorithm import DecayingLearningRate
 from training.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
 from training.config import TrainConfig, train_config
@@ -31,6 +31,7 @@ from training.train import main
 from training.vec_env import MultiEnvVecEnv
 
 
+@pytest.mark.slow
 def test_mlp_learns_on_planar_full_state(tmp_path):
     config = train_config(
         env="planar", model="mlp", steps=40_960, n_envs=8, eval_every=40_960, workers=0
@@ -59,11 +60,12 @@ def _steps(run: RunFolder) -> list[int]:
     return sorted(step for step, _ in run.checkpoints())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGKILL])
 def test_resume_after_a_kill_continues_steps_and_curves(tmp_path, how):
     args = ["--env", "planar", "--model", "mlp", "--steps", "4096", "--out", str(tmp_path)]
     process = train_process(*args, *TINY_ARGS)
-    run_dir = tmp_path / "planar-mlp-seed0"
+    run_dir = cli_run_dir(tmp_path, *args, *TINY_ARGS)
     _wait_for_checkpoint(process, run_dir, 768)
     process.send_signal(how)
     output, _ = process.communicate(timeout=60)
@@ -111,6 +113,7 @@ class _StopAt(BaseCallback):
         return self.how == "signal"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("how", "at", "status"),
     [("signal", 1208, "interrupted"), ("callback", 1208, "stopped"), ("callback", 1280, "stopped")],
@@ -133,11 +136,12 @@ def test_a_cut_rollouts_checkpoint_is_that_of_its_start(tmp_path, how, at, statu
     assert cut["monitor"]["episodes"] < len(ended)  # the cut part's episodes: not kept
 
 
+@pytest.mark.slow
 def test_sigterm_to_the_process_group_checkpoints(tmp_path):
     """Slurm, systemd and timeout signal the whole group, env workers included."""
     args = ["--env", "planar", "--model", "mlp", "--steps", "100000", "--out", str(tmp_path)]
     process = train_process(*args, *TINY_ARGS, "--workers", "2", start_new_session=True)
-    run_dir = tmp_path / "planar-mlp-seed0"
+    run_dir = cli_run_dir(tmp_path, *args, *TINY_ARGS)
     _wait_for_checkpoint(process, run_dir, 512)
     time.sleep(1.0)
     os.killpg(process.pid, signal.SIGTERM)
@@ -148,11 +152,12 @@ def test_sigterm_to_the_process_group_checkpoints(tmp_path):
     assert f"SIGTERM: checkpoint at step {last:,}" in output
 
 
+@pytest.mark.slow
 def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
     """``make train | tee log`` then Ctrl-C kills tee too: printing must not cost the checkpoint."""
     args = ["--env", "planar", "--model", "mlp", "--steps", "100000", "--out", str(tmp_path)]
     process = train_process(*args, *TINY_ARGS)
-    run_dir = tmp_path / "planar-mlp-seed0"
+    run_dir = cli_run_dir(tmp_path, *args, *TINY_ARGS)
     _wait_for_checkpoint(process, run_dir, 512)
     before = _steps(RunFolder(run_dir))[-1]
     process.stdout.close()  # the reader of the pipe is gone
@@ -162,6 +167,7 @@ def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
     assert _steps(RunFolder(run_dir))[-1] > before  # the checkpoint of the signal
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     args = ["--env", "iiwa", "--model", "cnn-gn", "--out", str(tmp_path), *TINY_ARGS]
     process = train_process(*args, "--workers", "2")
@@ -183,6 +189,7 @@ def _scalars(folder: Path, tag: str) -> list[tuple[int, float]]:
     return sorted(values)
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_with_workers_as_in_process(tmp_path):
     from stable_baselines3 import PPO
 
@@ -196,6 +203,7 @@ def test_same_seed_same_result_with_workers_as_in_process(tmp_path):
     np.testing.assert_array_equal(results[0], results[1])
 
 
+@pytest.mark.slow
 def test_vec_env_workers_match_the_single_process_path():
     config = train_config(env="iiwa", model="cnn-gn")
     single, multi = make_vec_env(config, 5, workers=0), make_vec_env(config, 5, workers=2)
@@ -218,6 +226,7 @@ def test_vec_env_workers_match_the_single_process_path():
         multi.close()
 
 
+@pytest.mark.slow
 def test_resume_continues_each_envs_target_sequence(tmp_path):
     """Regression: building the model seeded the envs, so the first reset after a resume drew
     the targets of step 0 again instead of continuing from the restored RNG states."""
@@ -267,6 +276,7 @@ def _no_env():
     raise ValueError("no env today")
 
 
+@pytest.mark.slow
 def test_an_env_error_in_a_worker_is_raised_and_every_worker_closes():
     venv = MultiEnvVecEnv([_failing_env, _env, _env, _env], workers=2)
     processes = list(venv._processes)
@@ -287,6 +297,7 @@ def test_an_env_error_in_a_worker_is_raised_and_every_worker_closes():
     assert time.monotonic() - started < 10 and not any(p.is_alive() for p in processes)
 
 
+@pytest.mark.slow
 def test_a_dead_worker_is_an_error_and_close_still_ends_the_others():
     venv = MultiEnvVecEnv([_env, _env, _env, _env], workers=2)
     processes = list(venv._processes)
@@ -301,6 +312,7 @@ def test_a_dead_worker_is_an_error_and_close_still_ends_the_others():
     assert not any(p.is_alive() for p in processes)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("after", "steps", "at"),
     [(256, 768, 256), (257, 768, 512), (300, 512, 512)],  # the last: the budget's last update
@@ -323,6 +335,7 @@ def test_an_encoder_that_has_not_learned_abandons_the_run(tmp_path, capsys, afte
     assert "remove" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("before_ppo", "steps", "limit"),
     [(False, 768, None), (True, 768, None), (True, 768, 0.5), (False, 256, None)],
@@ -346,6 +359,7 @@ def test_an_encoder_whose_weights_are_no_longer_finite_abandons_the_run(
     assert "| none: weights not finite |" in abandoned_markdown(abandoned_runs(tmp_path))
 
 
+@pytest.mark.slow
 def test_a_run_is_judged_once_and_only_an_encoder_is_judged(tmp_path):
     rule = {"abandon_steps": 200, "abandon_loss": 0.0}
     # Below the limit, or without an encoder, a run trains on past the rule's step to its end.
@@ -377,6 +391,7 @@ def test_an_unreadable_abandoned_json_is_a_clear_error(tmp_path):
         train(run, resume=True)
 
 
+@pytest.mark.slow
 def test_an_env_that_cannot_be_made_leaves_no_worker_behind():
     before = set(multiprocessing.active_children())
     with pytest.raises(RuntimeError, match="env worker 1 died"):
@@ -384,6 +399,7 @@ def test_an_env_that_cannot_be_made_leaves_no_worker_behind():
     assert not [p for p in multiprocessing.active_children() if p not in before]
 
 
+@pytest.mark.slow
 def test_steps_that_are_not_whole_rollouts(tmp_path, capsys):
     """Regression: 1,100 steps ran to 2,048 with a negative learning rate on the last update."""
     run = trained_run(tmp_path, steps=1100)  # rollouts of 256
@@ -395,6 +411,7 @@ def test_steps_that_are_not_whole_rollouts(tmp_path, capsys):
     assert DecayingLearningRate(2.5e-4, 0.25)(1 - 1280 / 1100) == pytest.approx(2.5e-4 * 0.25)
 
 
+@pytest.mark.slow
 def test_resume_with_more_steps_trains_on_and_other_flags_are_refused(tmp_path, capsys):
     run = trained_run(tmp_path)
     assert main(["--resume", str(run.path), "--steps", "512"]) == 0
@@ -409,6 +426,7 @@ def test_resume_with_more_steps_trains_on_and_other_flags_are_refused(tmp_path, 
 PICKLE_PAYLOAD = b"cos\nsystem\n(S'touch {marker}'\ntR."
 
 
+@pytest.mark.slow
 def test_a_pickle_in_a_run_folder_executes_nothing(tmp_path, capsys):
     run = trained_run(tmp_path, checkpoint_every=128, steps=512)
     marker = tmp_path / "pwned"
@@ -445,6 +463,7 @@ def test_a_pickle_in_a_run_folder_executes_nothing(tmp_path, capsys):
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_a_best_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
     """Regression: best_model.zip saved after the checkpoint that a resume continues from
     stayed, with no row of eval.csv for its weights, until a later evaluation beat the rest;
@@ -470,6 +489,7 @@ def test_a_best_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
     assert model_step(run.best_model) == best and summary["best_return"] == later[best]
 
 
+@pytest.mark.slow
 def test_a_final_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys):
     run = trained_run(tmp_path, steps=512, checkpoint_every=256)
     newest = run.checkpoint_path(512)
@@ -481,6 +501,7 @@ def test_a_final_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys)
     assert not run.finished  # it was not: its final model came from the discarded steps
 
 
+@pytest.mark.slow
 def test_a_resume_without_a_checkpoint_starts_over_cleanly(tmp_path):
     run = trained_run(tmp_path)
     shutil.rmtree(run.checkpoint_dir)  # e.g. a kill before the first checkpoint
@@ -489,6 +510,7 @@ def test_a_resume_without_a_checkpoint_starts_over_cleanly(tmp_path):
     assert [row["step"] for row in run.eval_rows()] == [0, 256]
 
 
+@pytest.mark.slow
 def test_a_budget_below_the_newest_checkpoint_is_refused(tmp_path, capsys):
     run = trained_run(tmp_path, steps=512, checkpoint_every=256)
     assert main(["--resume", str(run.path), "--steps", "256"]) == 2
@@ -496,6 +518,7 @@ def test_a_budget_below_the_newest_checkpoint_is_refused(tmp_path, capsys):
     assert RunFolder(run.path).config.steps == 512 and run.finished
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SUBFOLDERS)
 def test_a_symlinked_subfolder_is_refused_and_nothing_written_through_it(tmp_path, name, capsys):
     run = trained_run(tmp_path / "runs")
@@ -510,6 +533,7 @@ def test_a_symlinked_subfolder_is_refused_and_nothing_written_through_it(tmp_pat
     assert sorted(p.name for p in elsewhere.iterdir()) == before
 
 
+@pytest.mark.slow
 def test_a_second_process_on_a_locked_run_folder_refuses(tmp_path, capsys):
     run = trained_run(tmp_path)
     with run.lock():
@@ -519,6 +543,7 @@ def test_a_second_process_on_a_locked_run_folder_refuses(tmp_path, capsys):
     assert main(["--resume", str(run.path), "--steps", "512"]) == 0  # does not block
 
 
+@pytest.mark.slow
 def test_corrupt_latest_checkpoint_falls_back_and_says_so(tmp_path, capsys):
     run = trained_run(tmp_path, checkpoint_every=128, steps=512)
     newest_step, newest = run.checkpoints()[0]
@@ -531,6 +556,7 @@ def test_corrupt_latest_checkpoint_falls_back_and_says_so(tmp_path, capsys):
     assert "missing or corrupt RNG states" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", ["numpy", "torch", "torch-float", "cuda"])
 def test_out_of_range_rng_states_are_skipped_and_a_clear_error(tmp_path, key, capsys):
     run = trained_run(tmp_path, checkpoint_every=128, steps=512)
@@ -563,6 +589,7 @@ def test_an_image_model_trains_and_resumes_on_the_gpu(tmp_path):
     assert main(["--resume", str(run.path), "--steps", "768"]) == 0
 
 
+@pytest.mark.slow
 def test_eval_log_with_a_cut_off_or_empty_file(tmp_path, capsys):
     run = trained_run(tmp_path)
     text = run.eval_log.read_text()
@@ -616,6 +643,27 @@ def test_settings_parse_to_their_types():
     }  # fmt: skip
 
 
+def test_settings_convert_by_their_annotations_not_their_defaults():
+    from training.config import parse_settings, setting_names
+
+    # input_models and update_threads default to None: their annotations still type them.
+    items = ["input_models=false", "update_threads=2", "encoder.abandon_loss=none"]
+    assert parse_settings(items) == {
+        "input_models": False, "update_threads": 2, "encoder": {"abandon_loss": None},
+    }  # fmt: skip
+    with pytest.raises(ValueError, match="input_models takes true or false, not '2'"):
+        parse_settings(["input_models=2"])
+
+    def parses(item: str) -> bool:
+        try:
+            return bool(parse_settings([item]))
+        except ValueError:
+            return False
+
+    # Every setting the help lists can be given.
+    assert all(parses(f"{key}=1") or parses(f"{key}=true") for key in setting_names())
+
+
 def test_config_json_is_validated(tmp_path):
     run = RunFolder.create(tiny_config(), tmp_path)
     data = json.loads((run.path / "config.json").read_text())
@@ -657,6 +705,7 @@ def test_an_existing_run_folder_is_not_overwritten(tmp_path, capsys):
     assert "--resume" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_checkpoint_of_another_model_or_env_is_a_clear_error(tmp_path, capsys):
     gn = trained_run(tmp_path, "gn", model="gn", steps=128, n_envs=2, checkpoint_every=64)
     for name, config in [("mlp", gn.config.replace(model="mlp")),

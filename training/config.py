@@ -20,8 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from diagrams.config import TaskConfig, check_fields, from_dict, task_config
+from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_config
+from diagrams.config import parse_settings as parse_task_settings
 from models.variants import NODE_ACTIONS, variant
+from training.trial import AXIS, DEFAULT_PRESET, EXECUTION, SELECTION, TrialKey, defining, role
 
 TRAIN_PRESETS = ("paper", "authors-code", "table1")
 # The env preset (the task file's) each training preset runs on.
@@ -70,6 +72,7 @@ class PPOConfig:
 
 # The authors' code passed no batch size or epochs to PPO, so SB3's defaults ran.
 AUTHORS_PPO = {"batch_size": 64, "n_epochs": 10, "lr_offset": 0.2}
+PRESET_PPO = {"paper": {}, "authors-code": AUTHORS_PPO, "table1": AUTHORS_PPO}
 # Whether each preset fits the encoder before PPO's epochs: the authors' encoder trained in a
 # callback at each rollout's end, which SB3 runs before PPO's epochs; Algorithm 1 fits it after.
 FIT_BEFORE_PPO = {"paper": False, "authors-code": True, "table1": True}
@@ -89,8 +92,8 @@ class EncoderConfig:
     # The authors' restart rule: a run whose loss is still above ``abandon_loss`` after the
     # update that passes ``abandon_steps`` is abandoned, and a grid runs the next seed in its
     # place (docs/table1.md). None: never abandon.
-    abandon_steps: int = 50_000
-    abandon_loss: float | None = 0.5
+    abandon_steps: int = role(SELECTION, default=50_000)
+    abandon_loss: float | None = role(SELECTION, default=0.5)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -101,32 +104,40 @@ class EncoderConfig:
             )
 
 
+def preset_ppo(preset: str, **changes: Any) -> PPOConfig:
+    return PPOConfig(**{**PRESET_PPO[preset], **changes})
+
+
+def preset_encoder(preset: str, **changes: Any) -> EncoderConfig:
+    return EncoderConfig(**{"fit_before_ppo": FIT_BEFORE_PPO[preset], **changes})
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Everything a run needs; saved as config.json in its run folder."""
 
-    env: str = "planar"  # a registered task, or the path of a task file
-    model: str = "cnn-gn"
+    env: str = role(AXIS, default="planar")  # a registered task, or the path of a task file
+    model: str = role(AXIS, default="cnn-gn")
     input_models: bool | None = None  # None: the model's default (False only for "mlp")
     node_actions: str = "pooled"
-    preset: str = "paper"
-    steps: int = 1_000_000
-    seed: int = 0
+    preset: str = role(AXIS, default=DEFAULT_PRESET)
+    steps: int = role(EXECUTION, default=1_000_000)  # the budget: a rerun may train on
+    seed: int = role(AXIS, default=0)
     n_envs: int = 20
-    workers: int | None = None  # env worker processes; None: one per core; 0: in-process
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    # env worker processes; None: one per core; 0: in-process
+    workers: int | None = role(EXECUTION, default=None)
+    ppo: PPOConfig = field(default_factory=lambda: preset_ppo(DEFAULT_PRESET))
+    encoder: EncoderConfig = field(default_factory=lambda: preset_encoder(DEFAULT_PRESET))
     # Evaluation and checkpoints, in env steps.
     eval_every: int = 25_000
     eval_episodes: int = 20
     eval_seed: int = 1_000_000
-    checkpoint_every: int = 50_000
-    device: str = "cpu"
+    checkpoint_every: int = role(EXECUTION, default=50_000)
+    device: str = role(EXECUTION, default="cpu")
     # PyTorch threads for the PPO and encoder updates (None: one per core). Inference during
     # collection and evaluation always runs on one thread, as the env workers hold the cores.
-    # One by default: two gain 9 % (gn) to 22 % (cnn-gn) alone on 2 cores, but beside another
-    # training each ran at 0.2x of alone, against 0.85x with one (BENCHMARKS.md).
-    update_threads: int | None = 1
+    # One by default: beside another training, two threads slowed each (BENCHMARKS.md).
+    update_threads: int | None = role(EXECUTION, default=1)
     # The task, whole; None: read from ``env``'s task file under the preset's env preset.
     task: TaskConfig | None = None
 
@@ -156,36 +167,44 @@ class TrainConfig:
         return variant(self.model).uses_images
 
     @property
-    def encoder_order(self) -> str | None:
-        """Where an image model fits its encoder in the other order than its preset's (an
-        ablation): "encoder after PPO" or "encoder before PPO"; otherwise None."""
-        if not self.camera or self.encoder.fit_before_ppo == FIT_BEFORE_PPO[self.preset]:
-            return None
-        return "encoder before PPO" if self.encoder.fit_before_ppo else "encoder after PPO"
-
-    @property
     def rollout(self) -> int:
         """Env steps per PPO rollout."""
         return self.n_envs * self.ppo.n_steps
 
     @property
+    def key(self) -> TrialKey:
+        """The trial's identity (``training.trial``): what it changes from its preset's
+        defaults and its task file (a model that does not see ignores the camera and the
+        encoder), and its seed."""
+        registered = self.task.name in TASKS
+        file_task = task_config(self.task.name, ENV_PRESET[self.preset]) if registered else None
+        task = file_task or self.task
+        base = train_config(self.preset, env=self.env, model=self.model, task=task)
+        ours, theirs = defining(self), defining(base)
+        default = variant(self.model).input_models
+        for values, config in ((ours, self), (theirs, base)):
+            values["input_models"] = default if config.input_models is None else config.input_models
+        ignored = () if self.camera else ("encoder.", "task.camera.")
+        changes = tuple(
+            (name.removeprefix("task."), value)
+            for name, value in ours.items()
+            if value != theirs[name] and not name.startswith(ignored)
+        )
+        seen = self.task.to_dict()
+        if not self.camera:
+            seen.pop("camera")
+        task_json = "" if registered else json.dumps(seen, sort_keys=True)
+        return TrialKey(self.task.name, self.model, self.preset, changes, self.seed, task_json)
+
+    @property
     def cell(self) -> str:
-        """What the trial is, without its seed: task, model, ablations and preset."""
-        parts = [self.task.name, self.model]
-        if self.input_models is False:
-            parts.append("no-input-models")
-        if self.node_actions != "pooled":
-            parts.append(f"{self.node_actions}-node-actions")
-        if self.encoder_order:
-            parts.append(self.encoder_order.replace(" ", "-").lower())
-        if self.preset != "paper":
-            parts.append(self.preset)
-        return "-".join(parts)
+        """What the trial is, without its seed (``key``'s slug)."""
+        return self.key.cell.slug
 
     @property
     def name(self) -> str:
         """The default run folder name: the cell and the seed."""
-        return f"{self.cell}-seed{self.seed}"
+        return self.key.slug
 
     def replace(self, **changes) -> TrainConfig:
         if {"env", "preset"} & set(changes) and "task" not in changes:
@@ -229,10 +248,11 @@ def _upgrade(data: Any) -> Any:
     encoder_* keys, no task), with the task as it was then; the encoder's renamed keys."""
     if not isinstance(data, dict):
         return data
+    data = {"preset": "paper", **data}  # written before the presets, or when paper was the default
     if "ppo" in data:
         return {**data, "encoder": _renamed(data["encoder"])} if "encoder" in data else data
     data = dict(data)
-    env, preset = data.get("env"), data.get("preset", "paper")
+    env, preset = data.get("env"), data["preset"]
     if "task" not in data and env in TASK_CHANGES_SINCE_FLAT and preset in ENV_PRESET:
         now = task_config(env, ENV_PRESET[preset]).to_dict()
         changes = TASK_CHANGES_SINCE_FLAT[env]
@@ -288,53 +308,21 @@ def setting_names() -> list[str]:
 
 def parse_settings(items: list[str]) -> dict:
     """``["batch_size=64", "encoder.lr=1e-4"]`` -> TrainConfig overrides (sub-configs as dicts),
-    typed by the fields' types; errors name the key."""
+    converted by the fields' annotations (``diagrams.config.parse_settings``); PPO's settings
+    also without ``ppo.``. The task is set by its task file, not here."""
     valid = setting_names()
-    settings: dict[str, Any] = {}
     for item in items:
-        key, equals, text = item.partition("=")
-        if not equals:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
-        if key not in valid and f"ppo.{key}" in valid:
-            key = f"ppo.{key}"
-        if key not in valid:
+        key, equals, _ = item.partition("=")
+        if equals and key not in valid and f"ppo.{key}" not in valid:
             raise ValueError(f"unknown setting {key!r} in --set; valid: {', '.join(valid)}")
-        group, _, name = key.rpartition(".")
-        default = getattr(SUB_CONFIGS[group]() if group else TrainConfig, name)
-        value = _typed(text, default, key)
-        if group:
-            settings.setdefault(group, {})[name] = value
-        else:
-            settings[key] = value
-    return settings
+    ppo = {f.name for f in dataclasses.fields(PPOConfig)}
+    named = [
+        f"ppo.{item}" if item.partition("=")[0] in ppo and "=" in item else item for item in items
+    ]
+    return parse_task_settings(TrainConfig, named)
 
 
-def _typed(text: str, default: Any, key: str) -> Any:
-    """``text`` as the type of ``default``: ints also as 1e6 or 1_000_000; bools true/false."""
-    lowered = text.strip().lower()
-    if default is None or lowered == "none":
-        if lowered == "none":
-            return None
-        default = 0  # the optional settings (workers, update_threads, input_models) take ints
-        if key == "input_models":
-            default = True
-    try:
-        if isinstance(default, bool):
-            return {"true": True, "false": False}[lowered]
-        if isinstance(default, int):
-            number = float(text)
-            if not number.is_integer():
-                raise ValueError
-            return int(number)
-        if isinstance(default, float):
-            return float(text)
-    except (ValueError, KeyError):
-        kind = {bool: "true or false", int: "an integer", float: "a number"}[type(default)]
-        raise ValueError(f"--set {key}={text}: {key} takes {kind}, not {text!r}") from None
-    return text
-
-
-def train_config(preset: str = "paper", **overrides) -> TrainConfig:
+def train_config(preset: str = DEFAULT_PRESET, **overrides) -> TrainConfig:
     """The preset's configuration with any field overridden (``ppo``/``encoder`` as dicts of
     their fields).
 
@@ -347,9 +335,6 @@ def train_config(preset: str = "paper", **overrides) -> TrainConfig:
     unknown = set(overrides) - {f.name for f in dataclasses.fields(TrainConfig)}
     if unknown:
         raise ValueError(f"unknown training settings: {', '.join(sorted(unknown))}")
-    ppo = dict(AUTHORS_PPO) if preset in ("authors-code", "table1") else {}
-    ppo.update(overrides.pop("ppo", {}))
-    encoder = {"fit_before_ppo": FIT_BEFORE_PPO[preset], **overrides.pop("encoder", {})}
-    return TrainConfig(
-        preset=preset, ppo=PPOConfig(**ppo), encoder=EncoderConfig(**encoder), **overrides
-    )
+    ppo = preset_ppo(preset, **overrides.pop("ppo", {}))
+    encoder = preset_encoder(preset, **overrides.pop("encoder", {}))
+    return TrainConfig(preset=preset, ppo=ppo, encoder=encoder, **overrides)

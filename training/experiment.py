@@ -15,12 +15,12 @@ Then: ``python -m training.report OUT --out ...``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
 import traceback
 from collections import Counter
+from collections.abc import Sequence
 from pathlib import Path
 
 from models.variants import VARIANTS
@@ -36,11 +36,14 @@ from training.run import ABANDONED, CONFIG, RunFolder
 ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")  # Table 1's columns
 IMAGE_MODELS = tuple(m for m in ALL_MODELS if VARIANTS[m].uses_images)
 STATE_MODELS = tuple(m for m in ALL_MODELS if not VARIANTS[m].uses_images)
-TASKS = ("planar", "iiwa")
+TABLE1_TASKS = ("planar", "iiwa")  # the paper's two tasks
 
 
 def _cells(
-    models: tuple[str, ...], tasks: tuple[str, ...] = TASKS, preset: str = "table1", **options
+    models: tuple[str, ...],
+    tasks: tuple[str, ...] = TABLE1_TASKS,
+    preset: str = "table1",
+    **options,
 ) -> list[dict]:
     return [
         {"env": env, "model": model, "preset": preset, **options}
@@ -57,6 +60,7 @@ GRIDS: dict[str, list[dict]] = {
     "table1-state": _cells(STATE_MODELS),
     "table1-images": _cells(IMAGE_MODELS),
     "cnn-gn-pilots": _cells(("cnn-gn",), ("iiwa", "planar")),
+    "table1-cnn-mlp-img": _cells(("cnn-mlp-img",)),
     "ppo-presets": _cells(("gn",), preset="paper"),
     "ablation-input-models": [
         *_cells(("cnn-gn",), ("planar",)),
@@ -71,9 +75,9 @@ GRIDS: dict[str, list[dict]] = {
         *_cells(("cnn-gn",), encoder={"fit_before_ppo": False}),
     ],
     "ablation-node-actions": [
-        *_cells(("gn",), ("iiwa",)),
-        *_cells(("gn",), ("iiwa",), node_actions="shared"),
-        *_cells(("gn",), ("iiwa",), node_actions="dedicated"),
+        *_cells(("gn",)),
+        *_cells(("gn",), node_actions="shared"),
+        *_cells(("gn",), node_actions="dedicated"),
     ],
 }
 
@@ -82,15 +86,19 @@ GRIDS: dict[str, list[dict]] = {
 GRID_AXES = ("env", "model", "preset", "seed", "steps")
 
 
-def trials(variants: list[dict], seeds: int, steps: int, **settings) -> list[TrainConfig]:
-    """Seed by seed (every variant's seed 0 first), so a grid cut short covers every cell."""
-    if seeds < 1:
-        raise ValueError(f"--seeds must be at least 1, got {seeds}")
+def trials(
+    variants: list[dict], seeds: int | Sequence[int], steps: int, **settings
+) -> list[TrainConfig]:
+    """Seed by seed (every variant's first seed first), so a grid cut short covers every cell.
+    ``seeds``: a count (seeds 0 .. N-1) or the seeds themselves."""
+    seeds = range(seeds) if isinstance(seeds, int) else seeds
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"--seeds must name at least one seed, none negative; got {seeds}")
     axes = sorted(set(settings) & set(GRID_AXES))
     if axes:
         raise ValueError(f"--set {axes[0]}: the grid sets it (use --grid/--models/--seeds/--steps)")
     configs = []
-    for seed in range(seeds):
+    for seed in seeds:
         for variant in variants:
             options = {**variant, **settings}
             for group in SUB_CONFIGS.keys() & variant.keys() & settings.keys():
@@ -116,24 +124,10 @@ def trial_state(run_dir: Path, steps: int | None = None) -> str:
     return "finished" if finished else "interrupted"
 
 
-# Settings that say how a trial runs, not what it is: a rerun may change them.
-EXECUTION = ("steps", "workers", "update_threads")
-
-
 def other_settings(run: TrainConfig, config: TrainConfig) -> bool:
-    """Whether a run folder's trial is another experiment than ``config``'s. The restart rule
-    says which trials are kept, not what they are; the camera's and the encoder's settings do
-    not matter to a model that does not see."""
-    same = {name: getattr(config, name) for name in EXECUTION}
-    rule = {
-        "abandon_steps": config.encoder.abandon_steps,
-        "abandon_loss": config.encoder.abandon_loss,
-    }
-    same["encoder"] = dataclasses.replace(run.encoder, **rule)
-    if not config.camera:
-        same["task"] = run.task.replace(camera=config.task.camera)
-        same["encoder"] = config.encoder
-    return run.replace(**same) != config
+    """Whether a run folder's trial is another experiment than ``config``'s: another
+    ``TrainConfig.key`` (the settings of role ``trial``, and the seed)."""
+    return run.key != config.key
 
 
 def run_trial(config_json: str, run_dir: str) -> dict:
@@ -259,15 +253,29 @@ def _describe(result: dict) -> str:
     )
 
 
+def _seeds(text: str) -> range:
+    """``5``: seeds 0 .. 4; ``1-4``: seeds 1 .. 4."""
+    first, dash, last = text.partition("-")
+    try:
+        seeds = range(int(first), int(last) + 1) if dash else range(int(first))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected N or FIRST-LAST") from None
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"{text!r} names no seed")
+    return seeds
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--grid", choices=sorted(GRIDS), help="a named grid of the paper")
-    parser.add_argument("--env", choices=TASKS)
+    parser.add_argument("--env", help="a registered task or a task file, with --models")
     parser.add_argument("--models", help="comma-separated, e.g. cnn-gn,gn")
     parser.add_argument("--preset", choices=TRAIN_PRESETS, default="table1", help="with --models")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds 0 .. N-1")
+    parser.add_argument(
+        "--seeds", type=_seeds, default=range(5), help="N (seeds 0 .. N-1) or FIRST-LAST"
+    )
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--address", help="an existing Ray cluster (default: a local Ray)")
@@ -292,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
             **settings,
         }
         configs = trials(variants, args.seeds, args.steps, **settings)
-    except ValueError as error:
+    except (ValueError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)

@@ -10,13 +10,16 @@ evaluations in the last ``window`` steps of its budget, ``[steps - window, steps
 steps: 900k, 925k, 950k, 975k, 1M; the evaluation at the end of the last rollout, 1,003,520,
 lies past the budget and is left out); the table's value is the mean over seeds. Beside it: the
 paper's "+-" (the caption: the standard deviation within each run over that window, averaged
-across runs), the standard deviation over seeds, and a 95 % bootstrap interval of the mean over
-seeds. A run that has not reached its budget is reported over its own last window and marked.
+across runs), the standard deviation over seeds (ddof = 1), and the 95 % t-interval of the mean
+over seeds. A cell is reproduced when the paper's mean lies inside that interval, over at least
+3 seeds (``against_paper``; docs/table1.md). A run that has not reached its budget is reported
+over its own last window and marked.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import re
@@ -33,9 +36,10 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from diagrams.config import TASKS, TaskConfig, task_config
-from training.config import ENV_PRESET, TrainConfig
+from diagrams.config import TaskConfig
+from training.config import TrainConfig
 from training.run import CONFIG, RunFolder, atomic_path, write_text_atomic
+from training.trial import TrialKey
 
 MODEL_ORDER = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
 # The paper's Table 1: mean over 5 runs +- the within-run std over the last 100k steps.
@@ -46,7 +50,8 @@ PAPER_TABLE1 = {
     ("iiwa", "cnn-mlp"): (-102, 26.3), ("iiwa", "cnn-mlp-img"): (-408, 52.2),
     ("iiwa", "gn"): (-61, 15.9), ("iiwa", "mlp"): (-63, 14.3),
 }  # fmt: skip
-ALPHA = 0.05  # significance level of the findings' tests
+ALPHA = 0.05  # significance level of the findings' tests and intervals
+MIN_SEEDS = 3  # fewer seeds than this make a verdict inconclusive
 
 
 @dataclass(frozen=True)
@@ -68,38 +73,14 @@ class Run:
 
 
 def label_of(config: TrainConfig) -> str:
-    label = config.model
-    if config.input_models is False:
-        label += " (no input models)"
-    if config.node_actions != "pooled":
-        label += f" ({config.node_actions} node actions)"
-    if config.encoder_order:
-        label += f" ({config.encoder_order})"
-    if config.preset != "table1":  # Table 1's own setting goes unmarked
-        label += f" [{config.preset}]"
-    return label + _task_changes(config)
-
-
-def _task_changes(config: TrainConfig) -> str:
-    """`` {key=value, ...}``: where the run's task differs from its task file today (e.g. the
-    iiwa's runs at 50 Hz), so runs of different envs are never averaged together. The camera
-    counts only for models that see."""
-    if config.task.name not in TASKS:
-        return ""
-    now = task_config(config.task.name, ENV_PRESET[config.preset]).to_dict()
-    then = config.task.to_dict()
-    changed = [key for key in then if then[key] != now.get(key) and key != "camera"]
-    changed += ["camera"] if then["camera"] != now["camera"] and config.camera else []
-    if not changed:
-        return ""
-    shown = [f"{key}={then[key]}" if key != "camera" else "camera" for key in changed[:3]]
-    return " {" + ", ".join(shown) + (", ..." if len(changed) > 3 else "") + "}"
+    """The report's row of a run (``TrainConfig.key``'s label)."""
+    return config.key.label
 
 
 def find_runs(root: Path) -> list[Run]:
     """Every readable run folder under ``root`` but the abandoned ones (``abandoned_runs``);
     unreadable ones are named on stderr, skipped."""
-    runs = []
+    runs, cells = [], []
     for config_path in sorted(Path(root).rglob(CONFIG)):
         try:
             folder = RunFolder(config_path.parent)
@@ -113,6 +94,7 @@ def find_runs(root: Path) -> list[Run]:
             print(f"skipped {config_path.parent}: no evaluations yet", file=sys.stderr)
             continue
         config = folder.config
+        cells.append(config.key.cell)
         curve = pd.DataFrame(rows).drop_duplicates("step").sort_values("step")
         runs.append(
             Run(
@@ -130,7 +112,21 @@ def find_runs(root: Path) -> list[Run]:
         )
     if not runs:
         raise FileNotFoundError(f"no run folders with evaluations under {root}")
-    return runs
+    return _distinct_labels(runs, cells)
+
+
+def _distinct_labels(runs: list[Run], cells: list[TrialKey]) -> list[Run]:
+    """The runs, where two cells share a task and label (an unregistered task edited between
+    runs) with their digest added: seeds of different trials are never averaged together."""
+    shared: dict[tuple[str, str], set[TrialKey]] = {}
+    for run, cell in zip(runs, cells, strict=True):
+        shared.setdefault((run.env, run.label), set()).add(cell)
+    return [
+        dataclasses.replace(run, label=f"{run.label} #{cell.digest}")
+        if len(shared[run.env, run.label]) > 1
+        else run
+        for run, cell in zip(runs, cells, strict=True)
+    ]
 
 
 def abandoned_runs(root: Path) -> pd.DataFrame:
@@ -209,14 +205,27 @@ def fresh_target_std(
     return float(np.sqrt(within**2 + last["std_return"].mean() ** 2 / episodes))
 
 
-def bootstrap_interval(values: np.ndarray, seed: int = 0) -> tuple[float, float]:
-    """95 % bootstrap (BCa) interval of the mean; NaN for fewer than two values."""
-    if len(values) < 2 or np.all(values == values[0]):
+def t_interval(values: np.ndarray) -> tuple[float, float]:
+    """The 95 % t-interval of the mean (Student's t, n - 1 degrees of freedom, the spread
+    over seeds with ddof = 1); NaN for fewer than two values."""
+    if len(values) < 2:
         return float("nan"), float("nan")
-    result = stats.bootstrap(
-        (values,), np.mean, confidence_level=0.95, n_resamples=10_000, random_state=seed
-    )
-    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+    half = stats.t.ppf(1 - ALPHA / 2, len(values) - 1) * stats.sem(values)
+    return float(values.mean() - half), float(values.mean() + half)
+
+
+def against_paper(values: np.ndarray, paper: float) -> str:
+    """The verdict rule (docs/table1.md, fixed before stage 2's data): a cell is reproduced
+    when the paper's mean lies inside the 95 % t-interval of our mean over at least
+    ``MIN_SEEDS`` seeds; under that it is inconclusive."""
+    if not len(values):
+        return "pending"
+    if len(values) < MIN_SEEDS:
+        return f"inconclusive ({len(values)} seed{'s' if len(values) > 1 else ''})"
+    low, high = t_interval(values)
+    if low <= paper <= high:
+        return "reproduced"
+    return f"not reproduced ({'higher' if values.mean() > paper else 'lower'} than the paper's)"
 
 
 def steps_to_threshold(curve: pd.DataFrame, threshold: float) -> float:
@@ -244,7 +253,7 @@ def table(runs: list[Run], window: int, threshold: float | None) -> pd.DataFrame
                 [steps_to_threshold(r.curve, limit) for r in group] if limit is not None else []
             )
             reached = reach[~np.isnan(reach)]
-            low, high = bootstrap_interval(finals[:, 0])
+            low, high = t_interval(finals[:, 0])
             rows.append(
                 {
                     "task": env,
@@ -255,19 +264,28 @@ def table(runs: list[Run], window: int, threshold: float | None) -> pd.DataFrame
                     "return_mean": finals[:, 0].mean(),
                     "return_within_std": float(np.mean(within)),
                     "return_within_std_fresh_targets": float(np.mean(fresh)),
-                    "return_std": finals[:, 0].std(),
+                    "return_std": _std(finals[:, 0]),
                     "return_ci_low": low,
                     "return_ci_high": high,
                     "success_mean": finals[:, 1].mean(),
-                    "success_std": finals[:, 1].std(),
+                    "success_std": _std(finals[:, 1]),
                     "scripted_reach": group[0].reference,
                     "threshold": limit if limit is not None else np.nan,
                     "steps_to_threshold_mean": reached.mean() if len(reached) else np.nan,
-                    "steps_to_threshold_std": reached.std() if len(reached) else np.nan,
+                    "steps_to_threshold_std": _std(reached),
                     "seeds_reaching_threshold": len(reached),
                 }
             )
     return pd.DataFrame(rows)
+
+
+def _std(values: np.ndarray) -> float:
+    """The spread over seeds (ddof = 1); NaN under two seeds."""
+    return float(np.std(values, ddof=1)) if len(values) > 1 else float("nan")
+
+
+def _number(value: float, spec: str = ".1f") -> str:
+    return "-" if np.isnan(value) else format(value, spec)
 
 
 def markdown(summary: pd.DataFrame, window: int) -> str:
@@ -275,9 +293,10 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
         f"Final performance: the mean over seeds of each run's mean evaluation return over the "
         f'last {window:,} steps of its budget; "+-" as the paper\'s Table 1 (the within-run '
         "standard deviation over that window, averaged across runs); then the standard "
-        "deviation over seeds and a 95 % bootstrap interval of the mean over seeds; the success "
-        "rate; the steps until the evaluation return first reaches the threshold (mean +- std "
-        "over the seeds that did). `finished` counts the seeds that reached their budget. "
+        "deviation over seeds (ddof = 1) and the 95 % t-interval of the mean over seeds; the "
+        "success rate; the steps until the evaluation return first reaches the threshold "
+        "(mean +- std over the seeds that did). `finished` counts the seeds that reached their "
+        "budget. "
         "`+- fresh targets`: the within-run std that evaluations on fresh targets would have "
         "(ours see the same targets each time), sqrt(within^2 + episode std^2 / episodes), "
         "averaged across runs. "
@@ -291,8 +310,9 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
     ]
     for row in summary.itertuples():
         if row.seeds_reaching_threshold:
+            spread = _number(row.steps_to_threshold_std, ",.0f")
             reach = (
-                f"{row.steps_to_threshold_mean:,.0f} +- {row.steps_to_threshold_std:,.0f} "
+                f"{row.steps_to_threshold_mean:,.0f} +- {spread} "
                 f"({row.seeds_reaching_threshold}/{row.seeds})"
             )
         else:
@@ -305,7 +325,7 @@ def markdown(summary: pd.DataFrame, window: int) -> str:
         lines.append(
             f"| {row.task} | {row.model} | {row.seeds} ({row.finished}) | {row.steps:,} | "
             f"{row.return_mean:.1f} +- {row.return_within_std:.1f} | "
-            f"{row.return_within_std_fresh_targets:.1f} | {row.return_std:.1f} | "
+            f"{row.return_within_std_fresh_targets:.1f} | {_number(row.return_std)} | "
             f"{ci} | {row.success_mean:.0%} | {row.scripted_reach:.1f} | {row.threshold:g} | "
             f"{reach} |"
         )
@@ -391,8 +411,10 @@ def _early(runs: list[Run], env: str, label: str, up_to: int) -> np.ndarray:
 
 def _compare(a: np.ndarray, b: np.ndarray, claim: str) -> tuple[str, str]:
     """(test, verdict) of a claim about two groups: ``same``, ``less`` (a < b) or ``greater``."""
-    if len(a) < 2 or len(b) < 2:
-        return "-", "pending" if not (len(a) and len(b)) else "inconclusive (under 2 seeds)"
+    if len(a) < MIN_SEEDS or len(b) < MIN_SEEDS:
+        if not (len(a) and len(b)):
+            return "-", "pending"
+        return "-", f"inconclusive (under {MIN_SEEDS} seeds)"
     alternative = "two-sided" if claim == "same" else claim
     p = stats.ttest_ind(a, b, equal_var=False, alternative=alternative).pvalue
     test = f"Welch's t ({alternative}), p = {p:.3f}"
@@ -415,14 +437,9 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
 
     for (task, model), (mean, _) in PAPER_TABLE1.items():
         ours = _finals(runs, task, model, window)
-        if len(ours) >= 2:
-            p = stats.ttest_1samp(ours, mean).pvalue
-            side = "higher" if ours.mean() > mean else "lower"
-            test = f"one-sample t, p = {p:.3f}"
-            verdict = "reproduced" if p >= ALPHA else f"not reproduced ({side} than the paper's)"
-        else:
-            test, verdict = "-", "inconclusive (1 seed)" if len(ours) else "pending"
-        add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
+        low, high = t_interval(ours)
+        test = "-" if np.isnan(low) else f"95 % t-interval [{low:.1f}, {high:.1f}]"
+        add(f"Table 1 {task} {model}: {mean}", describe(ours), test, against_paper(ours, mean))
     pairs = [
         ("2D: CNN-GN matches GN", "planar", "cnn-gn", "gn", "same"),
         ("2D: no significant CNN-GN vs CNN-MLP difference", "planar", "cnn-gn", "cnn-mlp", "same"),
@@ -450,21 +467,8 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         at = np.array([_mean_between(r.curve, 400_000, 500_000) for r in group])
         verdict = _band_verdict(at, abs(at.mean() + 60) <= 15 if len(at) else False)
         add(f"3D: {model.upper()} near -60 after 400-500k steps", describe(at),
-            "mean at 400k-500k within 15 of -60", verdict)  # fmt: skip
-        # The paper's "near-optimal" in its own scale: its caption calls -50 well-performing,
-        # so its GN's -61 costs 1.2x that. Ours is measured against the scripted reach.
-        ratio = np.array(
-            [a / r.reference for a, r in zip(at, group, strict=True) if r.reference < 0]
-        )  # a cost ratio: only where the scripted reach's return is a cost (negative)
-        verdict = _band_verdict(ratio, ratio.mean() <= 1.25 if len(ratio) else False)
-        add(
-            f"3D: {model.upper()} near-optimal after 400-500k steps (scale-free)",
-            f"{ratio.mean():.2f} ({len(ratio)} seeds; return / the scripted reach's)"
-            if len(ratio)
-            else "-",
-            "mean at 400k-500k at most 1.25x the scripted reach's cost (paper: -61 / -50 = 1.2)",
-            verdict,
-        )
+            "mean at 400k-500k within 15 of -60 (about the paper's +- of GN, 15.9)",
+            verdict)  # fmt: skip
     success = np.array(
         [
             final_performance(r.curve, window, r.budget)[1]
@@ -479,18 +483,21 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
 
 
 def _band_verdict(values: np.ndarray, inside: bool) -> str:
-    """A claim tested by a band: pending without runs; one seed is marked as such."""
+    """A claim tested by a band: pending without runs, inconclusive under ``MIN_SEEDS``."""
     if not len(values):
         return "pending"
-    verdict = "reproduced" if inside else "not reproduced"
-    return verdict + (" (1 seed)" if len(values) == 1 else "")
+    if len(values) < MIN_SEEDS:
+        return f"inconclusive ({len(values)} seed{'s' if len(values) > 1 else ''})"
+    return "reproduced" if inside else "not reproduced"
 
 
 def mean_curve(group: list[Run]) -> pd.DataFrame:
-    """Mean and std over seeds at the evaluation steps all runs share."""
+    """Mean and std over seeds (ddof = 1; 0 for one seed) at the evaluation steps all runs
+    share."""
     steps = sorted(set.intersection(*(set(r.curve["step"]) for r in group)))
     values = np.array([r.curve.set_index("step").loc[steps, "mean_return"] for r in group])
-    return pd.DataFrame({"step": steps, "mean": values.mean(0), "std": values.std(0)})
+    spread = values.std(0, ddof=1) if len(group) > 1 else np.zeros(len(steps))
+    return pd.DataFrame({"step": steps, "mean": values.mean(0), "std": spread})
 
 
 # The figures beside Table 1's (paper Figs. 3-4: every model of a task): name -> the labels in

@@ -84,7 +84,7 @@ def config_from_args(args: argparse.Namespace):
     if clash:
         raise ValueError(f"--set {sorted(clash)[0]} repeats an option given already")
     overrides.update(settings)
-    return train_config(overrides.pop("preset", "paper"), **overrides)
+    return train_config(**overrides)
 
 
 def resumed_run(args: argparse.Namespace):
