@@ -53,6 +53,7 @@ def trained_run(tmp_path_factory):
     return run.path
 
 
+@pytest.mark.slow
 def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
     export, video = tmp_path / "traj.parquet", tmp_path / "view.mp4"
     summary = evaluate(trained_run, episodes=2, export=export, video=video, video_episodes=1)
@@ -94,6 +95,7 @@ def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
     assert frames.shape[1:] == (400, 800, 3)  # colour and grey views side by side, 4x
 
 
+@pytest.mark.slow
 def test_bare_export_and_video_go_into_the_run_folder(trained_run, capsys):
     assert main([str(trained_run), "--episodes", "1", "--export", "--video"]) == 0
     out = capsys.readouterr().out
@@ -117,6 +119,7 @@ def _replay(env, policy, target):
             return np.array(rewards), np.array(distances), np.array(positions), terminated
 
 
+@pytest.mark.slow
 def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_path, capsys):
     """Regression: every episode once carried the last episode's target, reward and distance."""
     from training.checkpoints import load_policy
@@ -150,6 +153,7 @@ def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_pat
     assert f"return {np.mean(returns):.1f} " in printed
 
 
+@pytest.mark.slow
 def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
     assert main([str(tmp_path / "missing")]) == 2
     assert "is not a run folder" in capsys.readouterr().err
@@ -165,3 +169,44 @@ def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
     with pytest.raises(SystemExit):
         main([str(trained_run), "--model", "newest"])
     assert "expected best, final, latest or a step" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def state_run(tmp_path_factory):
+    return train_tiny(tmp_path_factory.mktemp("state"), model="gn", eval_episodes=2).path
+
+
+@pytest.mark.slow
+def test_a_state_policy_driven_by_an_encoders_estimate(state_run, trained_run, tmp_path, capsys):
+    """--target-from: the GN acts on the image run's predicted target, not the true one."""
+    truth, encoded = tmp_path / "truth.parquet", tmp_path / "encoded.parquet"
+    plain = evaluate(state_run, episodes=2, export=truth, progress=False)
+    summary = evaluate(state_run, 2, export=encoded, progress=False, target_from=trained_run)
+    assert "encoder_error_m" not in plain and summary["encoder_error_m"] > 0
+    rows, seen = pq.read_table(truth).to_pydict(), pq.read_table(encoded).to_pydict()
+    assert rows["target"] == seen["target"]  # the same targets
+    assert rows["action"][0] != seen["action"][0]  # acted on another target from the start
+    assert all(len(p) == 2 for p in seen["predicted_target"])
+    assert main([str(trained_run), "--target-from", str(state_run), "--episodes", "1"]) == 2
+    assert "drives a state model" in capsys.readouterr().err
+    assert main([str(state_run), "--target-from", str(state_run), "--episodes", "1"]) == 2
+    assert "drives a state model" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_the_scripted_reach_aimed_by_an_encoder(trained_run, state_run, tmp_path, capsys):
+    import pandas as pd
+
+    from training.encoder_reach import main as reach_main
+
+    path = tmp_path / "reach.csv"
+    assert reach_main([str(trained_run), "--episodes", "2", "--csv", str(path)]) == 0
+    records = pd.read_csv(path)
+    assert list(records["aim"]) == ["true", "encoder"] * 2
+    truth = records[records["aim"] == "true"]
+    assert truth["success"].all()  # the reach told the true target reaches it
+    assert (records["encoder_error_m"] > 0).all()
+    out = capsys.readouterr().out
+    assert "aimed at the true target: success 100%" in out and "| ring_m" in out
+    assert reach_main([str(state_run), "--episodes", "1"]) == 2
+    assert "has no encoder" in capsys.readouterr().err

@@ -43,6 +43,24 @@ class DeterministicPolicy:
             return self.policy.encoder.predict_target(image)[0].numpy()
 
 
+class EncodedTarget:
+    """A state policy acting on an image model's estimate of the target instead of the truth:
+    how much of an image model's gap the encoder's error alone explains."""
+
+    def __init__(self, policy: DeterministicPolicy, encoder: DeterministicPolicy) -> None:
+        self.policy, self.encoder = policy, encoder
+
+    def __call__(self, observation: dict) -> np.ndarray:
+        seen = {
+            "joint_state": observation["joint_state"],
+            "target": self.predict_target(observation),
+        }
+        return self.policy(seen)
+
+    def predict_target(self, observation: dict) -> np.ndarray:
+        return self.encoder.predict_target(observation)
+
+
 def _is_step(text: str) -> bool:
     return text.isascii() and text.isdigit()
 
@@ -145,7 +163,11 @@ def evaluate(
     video_episodes: int = 5,
     meshcat: bool = False,
     progress: bool = True,
+    target_from: Path | None = None,
+    target_model: str = "best",
 ) -> dict:
+    """Run ``episodes`` closed-loop episodes of ``run_dir``'s policy (``which`` model); with
+    ``target_from``, a state policy acts on that image run's encoder's estimate of the target."""
     import imageio.v3 as iio
     import pyarrow.parquet as pq
 
@@ -172,16 +194,36 @@ def evaluate(
     )
     print(f"model: {path} (step {step:,})", flush=True)
     policy = DeterministicPolicy(policy)
+    task = config.task
+    if target_from is not None:
+        source = RunFolder(target_from)
+        if images or not variant(source.config.model).uses_images:
+            raise ValueError(
+                f"--target-from drives a state model ({run_dir} is {config.model}) with an "
+                f"image model's encoder ({target_from} is {source.config.model})"
+            )
+        task = source.config.task  # the scene its encoder learned, the state run's task else
+        if config.task.replace(camera=task.camera) != task:
+            raise ValueError(f"{target_from} was trained on another task than {run_dir}")
+        source_spec = reach.observation_spec(images=True)
+        encoder_path = model_path(source, target_model)
+        encoder, encoder_step = load_policy(
+            encoder_path, source.config, source_spec.observation_space(),
+            source_spec.action_space(), reach.graph,
+        )  # fmt: skip
+        print(f"target from the encoder of {encoder_path} (step {encoder_step:,})", flush=True)
+        policy = EncodedTarget(policy, DeterministicPolicy(encoder))
+    sees = images or target_from is not None
     visualizer = None
     if meshcat:
         from pydrake.geometry import StartMeshcat
 
         visualizer = StartMeshcat()
     loop = ClosedLoop(
-        config.task,
+        task,
         policy,
-        camera=images,
-        predict_target=policy.predict_target if images else None,
+        camera=sees,
+        predict_target=policy.predict_target if sees else None,
         record_frames=video is not None,
         meshcat=visualizer,
     )
@@ -215,7 +257,7 @@ def evaluate(
         "mean_length": float(np.mean([e.length for e in results])),
         "per_target": per_target(results, config.task.target_scale),
     }
-    if images:
+    if sees:
         errors = [encoder_error(e, config.task.target_scale) for e in results]
         summary["encoder_error_m"] = float(np.mean(errors))
     if visualizer is not None:
@@ -246,6 +288,13 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     parser.add_argument("--video-episodes", type=int, default=5)
     parser.add_argument("--meshcat", action="store_true", help="play the episodes in Meshcat")
+    parser.add_argument(
+        "--target-from", type=Path, metavar="IMAGE_RUN",
+        help="a state model acts on IMAGE_RUN's encoder's estimate of the target, not the truth",
+    )  # fmt: skip
+    parser.add_argument(
+        "--target-model", type=_model_choice, default="best", help="IMAGE_RUN's model"
+    )
     args = parser.parse_args(argv)
     for name in ("export", "video"):  # relative names go into the run folder
         path = getattr(args, name)
@@ -263,6 +312,8 @@ def main(argv: list[str] | None = None) -> int:
             args.video,
             args.video_episodes,
             args.meshcat,
+            target_from=args.target_from,
+            target_model=args.target_model,
         )
     except (ValueError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
