@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Why the iiwa's vision lags (docs/results/table1/iiwa_vision/README.md), in two lanes at once:
+#   lane 1: the encoder probe sweep (view half-width x floor, 4 seeds, scripted-reach frames);
+#   lane 2: an iiwa GN (`table1`, seed 0, 1M steps, one env process), then that GN driven by the
+#           CNN-GN pilots' encoders' estimates of the target (and by the true target), on the
+#           same 100 targets.
+# Run it from inside a frozen checkout (Python imports `training` from the working directory).
+# Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python run.sh OUT_DIR
+set -uo pipefail
+out=${1:?usage: run.sh OUT_DIR}
+py=${PYTHON:-.venv/bin/python}
+results=docs/results/table1
+mkdir -p "$out"
+probe() {
+  "$py" -m training.encoder_probe --env iiwa --seeds 4 --frames scripted --episodes 100 \
+    --fits 8 --vary 'camera.view_half_width=1.0|1.25|1.67' \
+    --vary 'scene_sdfs=floor_tiles_wide.sdf|floor_plain.sdf' --csv "$out/probe_sweep.csv"
+}
+closed_loop() {
+  "$py" -m training.train --env iiwa --model gn --seed 0 --steps 1000000 --workers 1 \
+    --out "$out/runs" || "$py" -m training.train --resume "$out/runs/iiwa-gn-table1-seed0"
+  gn=$out/runs/iiwa-gn-table1-seed0
+  "$py" -m training.evaluate "$gn" --model final --episodes 100 --export "$out/truth.parquet"
+  for pilot in runs/iiwa-cnn-gn-table1-seed0 runs-algorithm1-order/iiwa-cnn-gn-encoder-after-ppo-table1-seed0; do
+    "$py" -m training.evaluate "$gn" --model final --episodes 100 \
+      --target-from "$results/$pilot" --export "$out/$(basename "$pilot").parquet"
+  done
+}
+probe > "$out/probe.log" 2>&1 &
+closed_loop > "$out/closed_loop.log" 2>&1 &
+wait
+echo "iiwa vision: done"
