@@ -13,6 +13,7 @@ from training.export_results import main
 from training.run import RunFolder
 
 
+@pytest.mark.slow
 def test_finished_runs_are_exported_without_checkpoints(tmp_path, capsys):
     grid = tmp_path / "grid"
     trained_run(grid, "finished", steps=512)  # two rollouts: the first update is logged
@@ -27,6 +28,7 @@ def test_finished_runs_are_exported_without_checkpoints(tmp_path, capsys):
     assert {"train/entropy_loss", "train/learning_rate"} <= tags
 
 
+@pytest.mark.slow
 def test_a_best_model_exported_without_optimisers_evaluates_as_the_original(tmp_path, capsys):
     grid = tmp_path / "grid"
     run = trained_run(grid, "seeing", model="cnn-gn", steps=512)

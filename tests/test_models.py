@@ -162,6 +162,7 @@ def test_encoder_gets_no_ppo_gradient_and_is_not_in_ppo_optimizer():
     assert optimised == {id(p) for p in policy.ppo_parameters()}
 
 
+@pytest.mark.slow
 def test_encoder_trainer_learns_the_target_from_real_frames():
     import diagrams  # the frames come from the real env; models itself never imports Drake
 
