@@ -205,6 +205,10 @@ def fresh_target_std(
     return float(np.sqrt(within**2 + last["std_return"].mean() ** 2 / episodes))
 
 
+def _seeds(n: int) -> str:
+    return f"{n} seed" + ("s" if n != 1 else "")
+
+
 def t_interval(values: np.ndarray) -> tuple[float, float]:
     """The 95 % t-interval of the mean (Student's t, n - 1 degrees of freedom, the spread
     over seeds with ddof = 1); NaN for fewer than two values."""
@@ -221,7 +225,7 @@ def against_paper(values: np.ndarray, paper: float) -> str:
     if not len(values):
         return "pending"
     if len(values) < MIN_SEEDS:
-        return f"inconclusive ({len(values)} seed{'s' if len(values) > 1 else ''})"
+        return f"inconclusive ({_seeds(len(values))})"
     low, high = t_interval(values)
     if low <= paper <= high:
         return "reproduced"
@@ -380,7 +384,7 @@ def _cell(row) -> str:
     text = f"**{row.return_mean:.0f} +- {row.return_within_std:.1f}**"
     if row.finished < row.seeds:
         text += f" ({row.seeds - row.finished} of {row.seeds} seeds unfinished)"
-    return text + f", {row.finished} seeds"
+    return text + f", {_seeds(row.finished)}"
 
 
 def _finals(runs: list[Run], env: str, label: str, window: int) -> np.ndarray:
@@ -433,7 +437,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         rows.append({"claim": claim, "ours": ours, "test": test, "verdict": verdict})
 
     def describe(values: np.ndarray) -> str:
-        return f"{values.mean():.1f} ({len(values)} seeds)" if len(values) else "-"
+        return f"{values.mean():.1f} ({_seeds(len(values))})" if len(values) else "-"
 
     for (task, model), (mean, _) in PAPER_TABLE1.items():
         ours = _finals(runs, task, model, window)
@@ -477,7 +481,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ]
     )
     verdict = _band_verdict(success, 0.75 <= success.mean() <= 0.95 if len(success) else False)
-    ours = f"{success.mean():.0%} ({len(success)} seeds)" if len(success) else "-"
+    ours = f"{success.mean():.0%} ({_seeds(len(success))})" if len(success) else "-"
     add("3D: CNN-GN reaches the target in ~85 % of episodes", ours, "within 75-95 %", verdict)
     return pd.DataFrame(rows)
 
@@ -487,7 +491,7 @@ def _band_verdict(values: np.ndarray, inside: bool) -> str:
     if not len(values):
         return "pending"
     if len(values) < MIN_SEEDS:
-        return f"inconclusive ({len(values)} seed{'s' if len(values) > 1 else ''})"
+        return f"inconclusive ({_seeds(len(values))})"
     return "reproduced" if inside else "not reproduced"
 
 
