@@ -17,6 +17,7 @@ from training.report import (
     label_of,
     main,
     mean_curve,
+    paper_comparison,
     plot_curves,
     steps_to_threshold,
     table,
@@ -149,7 +150,7 @@ def test_the_scripted_reach_gives_each_row_its_scale_and_one_seed_is_inconclusiv
     assert table(runs, 100_000, None).scripted_reach.tolist() == pytest.approx([scripted] * 2)
     verdicts = findings(runs, 100_000).set_index("claim").verdict
     assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (1 seed)"
-    assert verdicts["Table 1 iiwa gn: -61"] == "inconclusive (1 seed)"
+    assert verdicts["Table 1 iiwa gn: -61"].startswith("inconclusive (1 seed) (budget 600,000")
 
 
 def test_runs_of_another_env_setting_are_labelled_apart(tmp_path, capsys):
@@ -243,5 +244,20 @@ def test_a_table1_cell_off_the_papers_mean_says_which_side(tmp_path):
         _write_run(tmp_path, "mlp", seed, [(s, value, 1.0) for s in steps])
         _write_run(tmp_path, "gn", seed, [(s, value - 40.0, 1.0) for s in steps])
     verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
-    assert verdicts["Table 1 planar mlp: 272"] == "not reproduced (higher than the paper's)"
-    assert verdicts["Table 1 planar gn: 262"] == "not reproduced (lower than the paper's)"
+    higher = "not reproduced (higher than the paper's) (budget 300,000, not the paper's 1M)"
+    assert verdicts["Table 1 planar mlp: 272"] == higher
+    assert verdicts["Table 1 planar gn: 262"].startswith("not reproduced (lower than the paper's)")
+
+
+def test_a_short_budget_is_scored_on_what_was_trained_and_marked(tmp_path):
+    """Regression: a 2,048-step budget trains to 5,120 (whole rollouts), and its window held
+    only the untrained policy's evaluation at step 0 (-352.8), with no word of the budget."""
+    rows = [(0, -352.8, 0.0), (2_560, -295.0, 0.0), (5_120, -286.4, 0.1)]
+    for seed in range(3):
+        _write_run(tmp_path, "gn", seed, rows, steps=2_048)
+    runs = find_runs(tmp_path)
+    row = table(runs, 100_000, None).iloc[0]
+    assert row.return_mean == pytest.approx((-295.0 - 286.4) / 2) and row.budget == 2_048
+    verdicts = findings(runs, 100_000).set_index("claim").verdict
+    assert verdicts["Table 1 planar gn: 262"].endswith("(budget 2,048, not the paper's 1M)")
+    assert "(budget 2,048, not the paper's 1M)" in paper_comparison(table(runs, 100_000, None))

@@ -50,6 +50,7 @@ PAPER_TABLE1 = {
     ("iiwa", "cnn-mlp"): (-102, 26.3), ("iiwa", "cnn-mlp-img"): (-408, 52.2),
     ("iiwa", "gn"): (-61, 15.9), ("iiwa", "mlp"): (-63, 14.3),
 }  # fmt: skip
+PAPER_BUDGET = 1_000_000  # env steps a trial of the paper's trains
 ALPHA = 0.05  # significance level of the findings' tests and intervals
 MIN_SEEDS = 3  # fewer seeds than this make a verdict inconclusive
 
@@ -175,10 +176,16 @@ def scripted_return(task_json: str, episodes: int = 100) -> float:
 
 
 def final_window(curve: pd.DataFrame, window: int, budget: int | None = None) -> pd.DataFrame:
-    """The evaluations in ``[end - window, end]``, ``end`` the budget (or the last evaluation
-    when the run stopped short of it)."""
-    end = curve["step"].max() if budget is None else min(budget, curve["step"].max())
-    return curve[(curve["step"] >= end - window) & (curve["step"] <= end)]
+    """The evaluations in ``[end - window, end]`` of what was trained: ``end`` is the budget
+    (or the last evaluation, for a run short of it), or the last evaluation where no trained
+    one lies in the budget's window (a budget shorter than a rollout trains on to the rollout's
+    end). The untrained policy's evaluation at step 0 counts only for a run that has no other."""
+    steps = curve["step"]
+    end = steps.max() if budget is None else min(budget, steps.max())
+    if not ((steps > 0) & (steps >= end - window) & (steps <= end)).any():
+        end = steps.max()
+    chosen = curve[(steps >= end - window) & (steps <= end)]
+    return chosen[chosen["step"] > 0] if (chosen["step"] > 0).any() else chosen
 
 
 def final_performance(
@@ -264,6 +271,7 @@ def table(runs: list[Run], window: int, threshold: float | None) -> pd.DataFrame
                     "model": label,
                     "seeds": len(group),
                     "finished": sum(r.finished for r in group),
+                    "budget": min(r.budget for r in group),
                     "steps": min(r.trained for r in group),
                     "return_mean": finals[:, 0].mean(),
                     "return_within_std": float(np.mean(within)),
@@ -384,7 +392,12 @@ def _cell(row) -> str:
     text = f"**{row.return_mean:.0f} +- {row.return_within_std:.1f}**"
     if row.finished < row.seeds:
         text += f" ({row.seeds - row.finished} of {row.seeds} seeds unfinished)"
-    return text + f", {_seeds(row.finished)}"
+    return text + f", {_seeds(row.finished)}" + _short_budget(row.budget)
+
+
+def _short_budget(budget: int) -> str:
+    """A mark for trials of a shorter budget than the paper's 1M steps."""
+    return f" (budget {budget:,}, not the paper's 1M)" if budget < PAPER_BUDGET else ""
 
 
 def _finals(runs: list[Run], env: str, label: str, window: int) -> np.ndarray:
@@ -443,7 +456,9 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ours = _finals(runs, task, model, window)
         low, high = t_interval(ours)
         test = "-" if np.isnan(low) else f"95 % t-interval [{low:.1f}, {high:.1f}]"
-        add(f"Table 1 {task} {model}: {mean}", describe(ours), test, against_paper(ours, mean))
+        budgets = [r.budget for r in runs if r.env == task and r.label == model and r.finished]
+        verdict = against_paper(ours, mean) + _short_budget(min(budgets, default=PAPER_BUDGET))
+        add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
     pairs = [
         ("2D: CNN-GN matches GN", "planar", "cnn-gn", "gn", "same"),
         ("2D: no significant CNN-GN vs CNN-MLP difference", "planar", "cnn-gn", "cnn-mlp", "same"),
