@@ -11,8 +11,11 @@
 # (seeds 5, 6, ...): never give one cell to two commands at once.
 # Run it from inside a frozen checkout (Python imports `training` from the working directory;
 # Ray's workers run PYTHON's venv). Rerunning skips finished trials and resumes interrupted
-# ones from their checkpoints (every 50k steps: at most about 10 minutes of a lane lost).
-# Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python [IIWA_TASK=iiwa] run_stage2.sh OUT_DIR
+# ones from their checkpoints (every 25k steps: at most about 7 minutes of a one-core lane lost,
+# at 60 steps/s, BENCHMARKS.md "Lanes"). LANE_CPUS sets a lane's cores (default: 1 with two
+# lanes, 2 with one).
+# Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python [IIWA_TASK=iiwa] [LANE_CPUS=1] \
+#   run_stage2.sh OUT_DIR
 set -uo pipefail
 out=${1:?usage: run_stage2.sh OUT_DIR}
 py=${PYTHON:-.venv/bin/python}
@@ -25,10 +28,11 @@ ray=$(dirname "$py")/ray
 "$ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
   --num-cpus 2 --include-dashboard false --disable-usage-stats
 # One lane alone gets both cores (two env processes, two update threads).
-cpus=$([ -n "${IIWA_TASK:-}" ] && echo 1 || echo 2)
+cpus=${LANE_CPUS:-$([ -n "${IIWA_TASK:-}" ] && echo 1 || echo 2)}
 grid() {
   "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial "$cpus" \
-    --set update_threads="$cpus" --out "$out" --preset table1 --env "$1" --models "$2" \
+    --set update_threads="$cpus" --set checkpoint_every=25000 --out "$out" --preset table1 \
+    --env "$1" --models "$2" \
     --seeds "$3" || echo "FAILED: $*"
 }
 lane() {
