@@ -1,9 +1,10 @@
 """Drake diagrams of the reaching tasks; importing this package registers the Gymnasium envs.
 
 One env id per registered task file (``sdf/*.task.toml``): ``graphreach/PlanarReach-v0``,
-``graphreach/IiwaReach-v0``, ... with kwargs ``camera`` (bool), ``preset`` (``"paper"`` or one
-of the task file's presets), ``render_mode`` (None | "rgb_array") and ``config`` (a full
-TaskConfig). ``gym.make("graphreach/Reach-v0", task="path/to/arm.task.toml")`` takes any task.
+``graphreach/IiwaAuthorsSceneReach-v0``, ... with kwargs ``camera`` (bool), ``preset``
+(``"paper"`` or one of the task file's presets), ``render_mode`` (None | "rgb_array") and
+``config`` (a full TaskConfig). ``gym.make("graphreach/Reach-v0", task="arm.task.toml")``
+takes any task.
 """
 
 import importlib
@@ -29,8 +30,10 @@ def __getattr__(name: str):
 
 
 def env_id(task: str) -> str:
-    """The Gymnasium id of a registered task: ``planar`` -> ``graphreach/PlanarReach-v0``."""
-    return f"graphreach/{task[:1].upper()}{task[1:]}Reach-v0"
+    """The Gymnasium id of a registered task: ``planar`` -> ``graphreach/PlanarReach-v0``,
+    ``iiwa-authors-scene`` -> ``graphreach/IiwaAuthorsSceneReach-v0``."""
+    words = task.replace("_", "-").split("-")
+    return f"graphreach/{''.join(w[:1].upper() + w[1:] for w in words)}Reach-v0"
 
 
 ENV_IDS = {task: env_id(task) for task in TASKS}

@@ -2,7 +2,8 @@
 
 A task is a TOML file beside its SDF (``sdf/<name>.task.toml``; format in
 docs/environments.md): the fields of ``TaskConfig``, a ``[camera]`` table, and
-``[presets.<name>]`` tables of overrides on top (the ``paper`` preset is the file itself). The
+``[presets.<name>]`` tables of overrides on top (the ``paper`` preset is the file itself). A
+file may ``inherits = "<task or task file>"``: its values go on top of that task's. The
 registry (``TASKS``) is every task file under sdf/; ``task_config`` also takes the path of a task
 file anywhere, so a new arm is data only.
 
@@ -299,15 +300,16 @@ def task_file(task: str | Path) -> Path:
 
 
 def presets(task: str | Path) -> tuple[str, ...]:
-    """The presets of a task: ``paper`` (the file itself) and its ``[presets.*]`` tables."""
-    return (BASE_PRESET, *_read(task_file(task)).get("presets", {}))
+    """The presets of a task: ``paper`` (the file itself) and its ``[presets.*]`` tables (its
+    base's too)."""
+    return (BASE_PRESET, *_load(task_file(task)).get("presets", {}))
 
 
 def task_config(task: str | Path, preset: str = BASE_PRESET, **overrides) -> TaskConfig:
     """The configuration of ``task`` (a registered name or a task file) under ``preset``, with
     any field overridden by keyword."""
     path = task_file(task)
-    data = _read(path)
+    data = _load(path)
     table = data.pop("presets", {})
     if preset != BASE_PRESET:
         if preset not in table:
@@ -317,13 +319,7 @@ def task_config(task: str | Path, preset: str = BASE_PRESET, **overrides) -> Tas
             )
         data = _merge(data, table[preset])
     data.setdefault("name", path.name.removesuffix(TASK_SUFFIX).removesuffix(".toml"))
-    for key in ("robot_sdf", "target_sdf"):
-        if key in data:
-            data[key] = _sdf_beside(path, data[key])
-    scene = data.get("scene_sdfs", [])
-    if not isinstance(scene, list):
-        raise ValueError(f"{path}: scene_sdfs must be a list of SDF files, got {scene!r}")
-    data["scene_sdfs"] = [_sdf_beside(path, s) for s in scene]
+    data.setdefault("scene_sdfs", [])
     if isinstance(data.get("initial_positions"), dict):
         data["initial_positions"] = list(data["initial_positions"].items())
     config = TaskConfig.from_dict(data, where=str(path))
@@ -333,11 +329,52 @@ def task_config(task: str | Path, preset: str = BASE_PRESET, **overrides) -> Tas
     return config.replace(**overrides) if overrides else config
 
 
+def _load(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """A task file's data on top of its base's (``inherits``), SDF paths resolved beside the
+    file that names them."""
+    if path in chain:
+        cycle = " -> ".join(p.name for p in (*chain, path))
+        raise ValueError(f"task files inherit in a cycle: {cycle}")
+    data = _resolve_sdfs(path, _read(path))
+    for name, table in data.get("presets", {}).items():
+        if not isinstance(table, dict):
+            raise ValueError(f"{path}: presets.{name} must be a table of settings")
+        data["presets"][name] = _resolve_sdfs(path, table)
+    base = data.pop("inherits", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ValueError(f"{path}: inherits must be a task name or a task file, got {base!r}")
+    base_path = TASK_FILES.get(base) or (path.parent / base).resolve()
+    if not base_path.is_file():
+        raise ValueError(
+            f"{path}: inherits {base!r}, which is neither a registered task "
+            f"({', '.join(TASKS)}) nor a task file beside it"
+        )
+    inherited = _load(base_path, (*chain, path))
+    inherited.pop("name", None)
+    return _merge(inherited, data)
+
+
 def _read(path: Path) -> dict:
     try:
         return tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as error:
         raise ValueError(f"cannot read task file {path}: {error}") from error
+
+
+def _resolve_sdfs(path: Path, data: dict) -> dict:
+    """``data`` with its SDF paths relative to the task file ``path``."""
+    data = dict(data)
+    for key in ("robot_sdf", "target_sdf"):
+        if isinstance(data.get(key), str):
+            data[key] = _sdf_beside(path, data[key])
+    if "scene_sdfs" in data:
+        scene = data["scene_sdfs"]
+        if not isinstance(scene, list) or not all(isinstance(s, str) for s in scene):
+            raise ValueError(f"{path}: scene_sdfs must be a list of SDF files, got {scene!r}")
+        data["scene_sdfs"] = [_sdf_beside(path, s) for s in scene]
+    return data
 
 
 def _merge(base: dict, changes: dict) -> dict:
@@ -350,7 +387,11 @@ def _merge(base: dict, changes: dict) -> dict:
 
 
 def _sdf_beside(task_path: Path, name: str) -> str:
-    """An SDF path relative to its task file; the shipped tasks keep plain names under sdf/."""
+    """A relative SDF path beside its task file, else a shipped SDF of that name (kept as a
+    plain name under sdf/); the error for a file in neither place names the one beside."""
+    beside = task_path.parent / name
     if Path(name).is_absolute() or task_path.parent == sdf.DIR:
         return name
-    return str(task_path.parent / name)
+    if not beside.is_file() and (sdf.DIR / name).is_file():
+        return name
+    return str(beside)

@@ -181,7 +181,7 @@ def test_out_of_range_actions_are_clipped():
 def test_unknown_names_list_the_valid_ones():
     with pytest.raises(ValueError, match="valid presets: paper, authors-code"):
         diagrams.ReachEnv("planar", preset="nope")
-    with pytest.raises(ValueError, match="valid tasks: iiwa, panda, planar, planar3, or a task"):
+    with pytest.raises(ValueError, match=f"valid tasks: {', '.join(diagrams.TASKS)}, or a task"):
         diagrams.ReachEnv("cartpole")
 
 

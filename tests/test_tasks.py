@@ -1,5 +1,6 @@
 """Tasks as data: the registry, task files anywhere, presets, and the arms added as data only."""
 
+import dataclasses
 import json
 import shutil
 
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 import diagrams
+import sdf
 from diagrams.builder import build_reach_diagram
 from tests.helpers import cli_run_dir
 from training.evaluate import main as evaluate_main
@@ -21,7 +23,10 @@ TINY = [
 
 
 def test_the_registry_is_the_task_files():
-    assert set(diagrams.TASKS) == {"planar", "iiwa", "planar3", "panda"}
+    assert set(diagrams.TASKS) == {
+        p.name.removesuffix(".task.toml") for p in sdf.DIR.glob("*.task.toml")
+    }
+    assert {"planar", "iiwa"} <= set(diagrams.TASKS)
     for task in diagrams.TASKS:
         env = gym.make(diagrams.env_id(task), camera=False)
         assert env.unwrapped.config.name == task
@@ -119,3 +124,55 @@ def test_task_file_errors_name_the_file(tmp_path):
         diagrams.task_config("planar", "fast")
     with pytest.raises(ValueError, match="velocity_gain must be positive"):
         diagrams.task_config("planar", velocity_gain=-1.0)
+
+
+def test_a_task_file_inherits_its_base_and_its_presets(tmp_path):
+    scene = diagrams.task_config("iiwa-authors-scene")
+    iiwa = diagrams.task_config("iiwa")
+    assert scene.camera == dataclasses.replace(iiwa.camera, view_half_width=1.67)
+    assert scene.replace(name="iiwa", scene_sdfs=iiwa.scene_sdfs, camera=iiwa.camera) == iiwa
+    assert scene.scene_sdfs == ("floor_plain.sdf",)
+    assert diagrams.presets("iiwa-authors-scene") == diagrams.presets("iiwa")
+    authors = diagrams.task_config("iiwa-authors-scene", "authors-code")
+    assert (
+        authors.max_steps == 501 and authors.camera.blur and authors.camera.view_half_width == 1.67
+    )
+    # Elsewhere: paths stay beside the file that names them; a preset of its own on top.
+    arm = tmp_path / "arms"
+    arm.mkdir()
+    (arm / "base.task.toml").write_text(
+        'inherits = "planar"\nrobot_sdf = "my_arm.sdf"\nmax_steps = 40\n'
+        "[presets.short]\nmax_steps = 20\n"
+    )
+    child = tmp_path / "child.task.toml"
+    child.write_text(
+        'inherits = "arms/base.task.toml"\nscene_sdfs = ["rug.sdf"]\n[camera]\nheight = 5.0\n'
+    )
+    config = diagrams.task_config(child)
+    assert config.name == "child" and config.max_steps == 40
+    assert config.robot_sdf == str(arm / "my_arm.sdf")
+    assert config.scene_sdfs == (str(tmp_path / "rug.sdf"),)
+    assert config.target_sdf == diagrams.task_config("planar").target_sdf
+    # A file of its own names a shipped SDF by its name, as the shipped tasks do.
+    (arm / "floor.task.toml").write_text(
+        'inherits = "base.task.toml"\nscene_sdfs = ["floor.sdf"]\n'
+    )
+    assert diagrams.task_config(arm / "floor.task.toml").scene_sdfs == ("floor.sdf",)
+    planar_camera = diagrams.task_config("planar").camera
+    assert (
+        config.camera.height == 5.0
+        and config.camera.view_half_width == planar_camera.view_half_width
+    )
+    assert diagrams.task_config(child, "short").max_steps == 20
+    assert diagrams.presets(child) == ("paper", "authors-code", "short")
+
+
+def test_task_inheritance_errors_name_the_files(tmp_path):
+    one, two = tmp_path / "one.task.toml", tmp_path / "two.task.toml"
+    one.write_text('inherits = "two.task.toml"\n')
+    two.write_text('inherits = "one.task.toml"\n')
+    with pytest.raises(ValueError, match=r"cycle: one\.task\.toml -> two\.task\.toml -> one"):
+        diagrams.task_config(one)
+    one.write_text('inherits = "nowhere"\n')
+    with pytest.raises(ValueError, match=r"one\.task\.toml: inherits 'nowhere'.*planar"):
+        diagrams.task_config(one)
