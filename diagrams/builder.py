@@ -6,10 +6,11 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import Joint, ModelInstanceIndex
-from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder
 
 import sdf
 from diagrams.camera import GreyscaleImage, add_top_down_camera
@@ -56,6 +57,16 @@ class ReachDiagram:
             velocity_limits=self.velocity_limits,
             image_shape=(camera.height_px, camera.width_px) if images else None,
         )
+
+    def start_episode(self, root: Context, initial: Context, target_xy: np.ndarray) -> None:
+        """Set ``root`` (this diagram's context, or that of a diagram holding it) to an
+        episode's start: time, state and parameters as in ``initial``, the target at
+        ``target_xy``. The env and the closed loop start every episode here: what varies per
+        episode is set here, what a scene fixes is built by ``build_reach_diagram``."""
+        root.SetTimeStateAndParametersFrom(initial)
+        plant_context = self.plant.GetMyMutableContextFromRoot(root)
+        target = np.asarray(target_xy, dtype=float).reshape(2)
+        self.plant.SetPositions(plant_context, self.target, target)
 
 
 def _load(parser: Parser, name: str) -> ModelInstanceIndex:

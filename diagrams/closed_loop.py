@@ -149,9 +149,7 @@ class ClosedLoop:
     def run(self, target_xy: np.ndarray) -> Episode:
         """One episode from the initial state with the target at ``target_xy``."""
         context = self._context
-        context.SetTimeStateAndParametersFrom(self._initial)
-        plant_context = self._reach.plant.GetMyMutableContextFromRoot(context)
-        self._reach.plant.SetPositions(plant_context, self._reach.target, target_xy)
+        self._reach.start_episode(context, self._initial, target_xy)
         for logger in self._logs.values():
             logger.FindMutableLog(context).Clear()
         if self._recorder is not None:

@@ -86,14 +86,11 @@ class ReachEnv(gym.Env):
         if self._simulator is None:
             raise RuntimeError("reset() on a closed ReachEnv")
         super().reset(seed=seed)
-        self._context.SetTimeStateAndParametersFrom(self._initial_context)
         if options and "target" in options:  # a given target (x, y), e.g. to replay an episode
             self._target = np.array(options["target"], dtype=float).reshape(2)
         else:
             self._target = sample_target(self.config, self.np_random)
-        self.reach_diagram.plant.SetPositions(
-            self.plant_context, self.reach_diagram.target, self._target
-        )
+        self.reach_diagram.start_episode(self._context, self._initial_context, self._target)
         self._command.GetMutableData().set_value(np.zeros(self.action_space.shape[0]))
         self._simulator.Initialize()
         self._steps = 0

@@ -1,7 +1,8 @@
 """The one place that knows the task's ports: observations from them, commands into them.
 
 ReachEnv, PolicySystem and ClosedLoop all build their observations and velocity commands here,
-so adding an observation means the task's output port and this module.
+and PolicySystem's input ports are declared here, so adding an observation means the task's
+output port, its entry in ``OBSERVED`` and its shape in ``ObservationSpec.shapes``.
 """
 
 from __future__ import annotations
@@ -11,9 +12,16 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import InputPort, LeafSystem
+from pydrake.systems.sensors import ImageGrey8U
 
-# Output ports of the reaching Diagram that make up the policy's observation (plus "image").
-OBSERVED = ("joint_state", "target")
+# The vector observations, each an output port of the reaching Diagram of that name, with the
+# bounds of its observation space (plus "image" when the policy sees).
+OBSERVED: dict[str, tuple[float, float]] = {
+    "joint_state": (-np.inf, np.inf),
+    "target": (-1.0, 1.0),
+}
 IMAGE = "image"
 # Output ports that describe the outcome of a step (Gymnasium's info, the closed loop's logs).
 OUTCOME = ("distance", "success", "end_effector", "target_position")
@@ -33,17 +41,34 @@ class ObservationSpec:
     image_shape: tuple[int, int] | None = None  # (H, W)
 
     @property
+    def shapes(self) -> dict[str, tuple[int, ...]]:
+        """Each vector observation's shape (its port holds the flattened values)."""
+        return {"joint_state": self.joint_shape, "target": (2,)}
+
+    @property
     def ports(self) -> tuple[str, ...]:
         """The Diagram output ports an observation is read from."""
-        return (*OBSERVED, IMAGE) if self.image_shape is not None else OBSERVED
+        return (*OBSERVED, IMAGE) if self.image_shape is not None else tuple(OBSERVED)
 
     def observation_space(self) -> spaces.Dict:
         observation = {}
         if self.image_shape is not None:
             observation[IMAGE] = spaces.Box(0, 255, (1, *self.image_shape), np.uint8)
-        observation["joint_state"] = spaces.Box(-np.inf, np.inf, self.joint_shape, np.float32)
-        observation["target"] = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        for name, (low, high) in OBSERVED.items():
+            observation[name] = spaces.Box(low, high, self.shapes[name], np.float32)
         return spaces.Dict(observation)
+
+    def declare_inputs(self, system: LeafSystem) -> dict[str, InputPort]:
+        """Declare on ``system`` one input port per observed port (``ports``), of its size."""
+        inputs = {
+            name: system.DeclareVectorInputPort(name, int(np.prod(self.shapes[name])))
+            for name in OBSERVED
+        }
+        if self.image_shape is not None:
+            height, width = self.image_shape
+            image = AbstractValue.Make(ImageGrey8U(width, height))
+            inputs[IMAGE] = system.DeclareAbstractInputPort(IMAGE, image)
+        return inputs
 
     def action_space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(self.joint_shape[0],), dtype=np.float32)
@@ -54,8 +79,7 @@ class ObservationSpec:
         Drake owns the memory behind port values: everything returned here is a copy.
         """
         observation = {
-            "joint_state": np.array(values["joint_state"], np.float32).reshape(self.joint_shape),
-            "target": np.array(values["target"], np.float32),
+            name: np.array(values[name], np.float32).reshape(self.shapes[name]) for name in OBSERVED
         }
         if self.image_shape is not None:
             observation[IMAGE] = np.moveaxis(values[IMAGE].data, -1, 0).copy()  # (1, H, W)

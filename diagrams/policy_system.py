@@ -5,11 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
-from pydrake.systems.sensors import ImageGrey8U
 
-from diagrams.observations import IMAGE, ObservationSpec
+from diagrams.observations import ObservationSpec
 
 Policy = Callable[[dict[str, np.ndarray]], np.ndarray]
 
@@ -33,16 +31,8 @@ class PolicySystem(LeafSystem):
     ) -> None:
         super().__init__()
         self._policy, self._predict_target, self._spec = policy, predict_target, spec
-        n, k = spec.joint_shape
-        self._inputs = {
-            "joint_state": self.DeclareVectorInputPort("joint_state", n * k),
-            "target": self.DeclareVectorInputPort("target", 2),
-        }
-        if spec.image_shape is not None:
-            height, width = spec.image_shape
-            self._inputs[IMAGE] = self.DeclareAbstractInputPort(
-                IMAGE, AbstractValue.Make(ImageGrey8U(width, height))
-            )
+        n = spec.joint_shape[0]
+        self._inputs = spec.declare_inputs(self)
         self._action = self.DeclareVectorOutputPort("action", n, self._calc_action)
         self.DeclareVectorOutputPort("velocity_command", n, self._calc_command)
         if predict_target is not None:

@@ -6,7 +6,7 @@ Imports no pydrake: the kinematic graph arrives as plain data. The registry
 
 import importlib
 
-from models.variants import NODE_ACTIONS, VARIANTS, Variant, variant
+from models.variants import NODE_ACTIONS, VARIANTS, PolicyOptions, Variant, graph_dict, variant
 
 _LAZY = {
     "GCN": "models.graph",
@@ -16,8 +16,6 @@ _LAZY = {
     "ImageEncoder": "models.encoder",
     "ImageFeatureRolloutBuffer": "models.buffers",
     "ReachPolicy": "models.policies",
-    "graph_dict": "models.policies",
-    "policy_kwargs": "models.policies",
 }
 
 
@@ -27,4 +25,4 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'models' has no attribute {name!r}")
 
 
-__all__ = ["NODE_ACTIONS", "VARIANTS", "Variant", "variant", *_LAZY]
+__all__ = ["NODE_ACTIONS", "VARIANTS", "PolicyOptions", "Variant", "graph_dict", "variant", *_LAZY]

@@ -19,46 +19,12 @@ from models.actor_critic import ActorCritic, DedicatedNodeHeads, SharedNodeHead
 from models.encoder import ImageEncoder
 from models.graph import normalized_adjacency
 from models.input_models import FEATURES_KEY, InputModels
-from models.variants import NODE_ACTIONS
-from models.variants import variant as _variant
-
-
-def graph_dict(graph: Any) -> dict:
-    """The kinematic graph as JSON-like data: ``num_nodes``, ``edges``, ``end_effector_node``.
-
-    ``graph`` is a dict with those keys or an object with those attributes (the env's
-    ``KinematicGraph``); edges become lists, as they come back from a saved model.
-    """
-    get = graph.get if isinstance(graph, dict) else lambda key: getattr(graph, key)
-    return {
-        "num_nodes": int(get("num_nodes")),
-        "edges": [[int(parent), int(child)] for parent, child in get("edges")],
-        "end_effector_node": int(get("end_effector_node")),
-    }
-
-
-def policy_kwargs(
-    variant: str,
-    graph: Any,
-    input_models: bool | None = None,
-    node_actions: str = "pooled",
-    pixel_mean: float = 0.885,
-    pixel_std: float = 0.14,
-) -> dict:
-    """PPO ``policy_kwargs`` for a variant by name, with the ablation options and the image
-    normalisation (the task camera's ``pixel_mean``, ``pixel_std``)."""
-    return {
-        "variant": variant,
-        "graph": graph_dict(graph),
-        "input_models": input_models,
-        "node_actions": node_actions,
-        "pixel_mean": pixel_mean,
-        "pixel_std": pixel_std,
-    }
+from models.variants import PolicyOptions
 
 
 class ReachPolicy(ActorCriticPolicy):
-    """Actor-critic for the reaching task; ``variant`` picks the model (see ``VARIANTS``).
+    """Actor-critic for the reaching task, built from a ``PolicyOptions``' keyword arguments
+    (its ``variant`` picks the model, see ``VARIANTS``).
 
     ``input_models=False`` feeds raw node features to the GCN and the raw flat vector to the
     value net; ``node_actions`` ``"shared"`` or ``"dedicated"`` replaces the mean-pooled global
@@ -72,33 +38,19 @@ class ReachPolicy(ActorCriticPolicy):
         observation_space: spaces.Dict,
         action_space: spaces.Box,
         lr_schedule,
-        variant: str = "cnn-gn",
-        graph: dict | None = None,
-        input_models: bool | None = None,
-        node_actions: str = "pooled",
-        pixel_mean: float = 0.885,
-        pixel_std: float = 0.14,
         **kwargs,
     ) -> None:
-        spec = _variant(variant)
-        if node_actions not in NODE_ACTIONS:
-            raise ValueError(f"unknown node_actions {node_actions!r}; valid: {NODE_ACTIONS}")
-        if spec.actor != "gcn" and (input_models is False or node_actions != "pooled"):
-            raise ValueError(f"the ablations apply to the graph models only, not to {variant!r}")
+        # PolicyOptions' fields (its kwargs()), then ActorCriticPolicy's own keyword arguments.
+        self.options = options = PolicyOptions.pop_from(kwargs)
+        spec = options.spec
         if spec.uses_images and "image" not in observation_space.spaces:
-            raise ValueError(f"model {variant!r} needs image observations (an env with camera)")
-        if graph is None:
-            raise ValueError("ReachPolicy needs the env's kinematic graph (graph=...)")
-        self.variant = variant
-        self.last_image_features: tuple[th.Tensor, th.Tensor] | None = None
-        self.graph = graph_dict(graph)
-        self.input_models = spec.input_models if input_models is None else input_models
-        self.node_actions = node_actions
-        self.pixel_mean, self.pixel_std = pixel_mean, pixel_std
-        self._spec = spec
-        if self.graph["num_nodes"] != action_space.shape[0]:
             raise ValueError(
-                f"graph has {self.graph['num_nodes']} nodes, the action space "
+                f"model {options.variant!r} needs image observations (an env with camera)"
+            )
+        self.last_image_features: tuple[th.Tensor, th.Tensor] | None = None
+        if options.graph["num_nodes"] != action_space.shape[0]:
+            raise ValueError(
+                f"graph has {options.graph['num_nodes']} nodes, the action space "
                 f"{action_space.shape[0]} joints"
             )
         kwargs.update(
@@ -106,7 +58,7 @@ class ReachPolicy(ActorCriticPolicy):
             features_extractor_kwargs={
                 "global_input": spec.global_input,
                 "use_joints": spec.use_joints,
-                "input_models": self.input_models,
+                "input_models": options.uses_input_models,
                 "node_identity": spec.node_identity,
             },
             share_features_extractor=True,
@@ -118,35 +70,39 @@ class ReachPolicy(ActorCriticPolicy):
 
     @property
     def uses_images(self) -> bool:
-        return self._spec.uses_images
+        return self.options.spec.uses_images
+
+    @property
+    def graph(self) -> dict:
+        return self.options.graph
 
     def _build_mlp_extractor(self) -> None:
         extractor = self.features_extractor
         a_hat = None
-        if self._spec.actor == "gcn":
+        if self.options.spec.actor == "gcn":
             a_hat = normalized_adjacency(**self.graph)
         self.mlp_extractor = ActorCritic(
             features_dim=self.features_dim,
             global_dim=extractor.global_dim,
             node_dim=extractor.node_dim,
             num_nodes=extractor.num_nodes,
-            actor=self._spec.actor,
+            actor=self.options.spec.actor,
             a_hat=a_hat,
-            node_actions=self.node_actions != "pooled",
+            node_actions=self.options.node_actions != "pooled",
         )
 
     def _build(self, lr_schedule) -> None:
         self.encoder = (
-            ImageEncoder(pixel_mean=self.pixel_mean, pixel_std=self.pixel_std)
+            ImageEncoder(pixel_mean=self.options.pixel_mean, pixel_std=self.options.pixel_std)
             if self.uses_images
             else None
         )
         super()._build(lr_schedule)
         n = self.action_space.shape[0]
-        if self.node_actions == "shared":
+        if self.options.node_actions == "shared":
             self.action_net = SharedNodeHead(n)
             self.action_net.apply(partial(self.init_weights, gain=0.01))
-        elif self.node_actions == "dedicated":
+        elif self.options.node_actions == "dedicated":
             self.action_net = DedicatedNodeHeads(n)
             self.action_net.reset_parameters(gain=0.01)
         # PPO's optimiser, without the encoder's parameters.
@@ -191,12 +147,5 @@ class ReachPolicy(ActorCriticPolicy):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(
-            variant=self.variant,
-            graph=self.graph,
-            input_models=self.input_models,
-            node_actions=self.node_actions,
-            pixel_mean=self.pixel_mean,
-            pixel_std=self.pixel_std,
-        )
+        data.update(self.options.kwargs())
         return data

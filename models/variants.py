@@ -1,11 +1,22 @@
-"""The model registry: each variant by name, and the ablation options. Imports no torch.
+"""The model registry: each variant by name, and the options a policy is built from. Imports
+no torch.
 
-A new model variant is one entry here (its parts are the options the policy understands).
+A new model variant is one entry in ``VARIANTS`` (its parts are what ``Variant`` checks); a
+policy's whole construction is a ``PolicyOptions``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
+
+GLOBAL_INPUTS = ("image", "target")
+ACTORS = ("gcn", "mlp")
+NODE_ACTIONS = ("pooled", "shared", "dedicated")
+# The encoder's input normalisation, (grey / 255 - mean) / std, when none is given: the
+# authors' 2D statistics (a task's camera gives its own).
+PIXEL_MEAN, PIXEL_STD = 0.885, 0.14
 
 
 @dataclass(frozen=True)
@@ -19,6 +30,15 @@ class Variant:
     # everywhere and, with mean pooling, the GN actor cannot tell which joint is at which angle.
     # (It must enter before a nonlinearity: appended after F_j, the sums stay symmetric.)
     node_identity: bool = False
+
+    def __post_init__(self) -> None:
+        for name, valid in (("global_input", GLOBAL_INPUTS), ("actor", ACTORS)):
+            if getattr(self, name) not in valid:
+                raise ValueError(
+                    f"unknown {name} {getattr(self, name)!r}; valid: {', '.join(valid)}"
+                )
+        if self.node_identity and self.actor != "gcn":
+            raise ValueError("node_identity is an ablation of the graph actor (actor 'gcn')")
 
     @property
     def uses_images(self) -> bool:
@@ -36,7 +56,6 @@ VARIANTS: dict[str, Variant] = {
     "cnn-gn-id": Variant("image", True, True, "gcn", node_identity=True),
     "gn-id": Variant("target", True, True, "gcn", node_identity=True),
 }
-NODE_ACTIONS = ("pooled", "shared", "dedicated")
 
 
 def variant(name: str) -> Variant:
@@ -44,3 +63,66 @@ def variant(name: str) -> Variant:
     if name not in VARIANTS:
         raise ValueError(f"unknown model {name!r}; valid: {', '.join(VARIANTS)}")
     return VARIANTS[name]
+
+
+def check_ablations(model: str, input_models: bool | None, node_actions: str) -> None:
+    """Raise a ValueError naming what a model cannot take: the ablations apply to the graph
+    models only."""
+    spec = variant(model)
+    if node_actions not in NODE_ACTIONS:
+        raise ValueError(f"unknown node_actions {node_actions!r}; valid: {', '.join(NODE_ACTIONS)}")
+    if spec.actor != "gcn" and (input_models is False or node_actions != "pooled"):
+        raise ValueError(f"the ablations apply to the graph models only, not to {model!r}")
+
+
+def graph_dict(graph: Any) -> dict:
+    """The kinematic graph as JSON-like data: ``num_nodes``, ``edges``, ``end_effector_node``.
+
+    ``graph`` is a dict with those keys or an object with those attributes (the env's
+    ``KinematicGraph``); edges become lists, as they come back from a saved model.
+    """
+    get = graph.get if isinstance(graph, dict) else lambda key: getattr(graph, key)
+    return {
+        "num_nodes": int(get("num_nodes")),
+        "edges": [[int(parent), int(child)] for parent, child in get("edges")],
+        "end_effector_node": int(get("end_effector_node")),
+    }
+
+
+@dataclass(frozen=True)
+class PolicyOptions:
+    """What ``models.ReachPolicy`` is built from, as PPO's ``policy_kwargs`` (``kwargs()``),
+    saved with the model: the variant by name, the env's kinematic graph, the ablations and
+    the image normalisation (the task camera's)."""
+
+    variant: str
+    graph: Any  # a KinematicGraph or graph_dict's form; kept in that form
+    input_models: bool | None = None  # None: the variant's own
+    node_actions: str = "pooled"  # or per-node action heads: "shared", "dedicated"
+    pixel_mean: float = PIXEL_MEAN
+    pixel_std: float = PIXEL_STD
+
+    def __post_init__(self) -> None:
+        check_ablations(self.variant, self.input_models, self.node_actions)
+        object.__setattr__(self, "graph", graph_dict(self.graph))
+
+    @property
+    def spec(self) -> Variant:
+        return variant(self.variant)
+
+    @property
+    def uses_input_models(self) -> bool:
+        return self.spec.input_models if self.input_models is None else self.input_models
+
+    def kwargs(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def pop_from(cls, kwargs: dict[str, Any]) -> PolicyOptions:
+        """The options in ``kwargs`` (removed from it); a ValueError if the graph is missing."""
+        names = [f.name for f in dataclasses.fields(cls)]
+        options = {name: kwargs.pop(name) for name in names if name in kwargs}
+        for required in ("variant", "graph"):
+            if options.get(required) is None:
+                raise ValueError(f"ReachPolicy needs {required}=... (PolicyOptions)")
+        return cls(**options)

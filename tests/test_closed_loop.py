@@ -6,6 +6,8 @@ import pytest
 
 import diagrams
 from diagrams.closed_loop import ClosedLoop
+from diagrams.observations import OBSERVED
+from diagrams.policy_system import PolicySystem
 from tests.helpers import trained_run as train_tiny
 from training.evaluate import evaluate, main
 from training.run import RunFolder
@@ -38,6 +40,17 @@ def test_closed_loop_in_drake_reproduces_the_gym_env(seed):
     np.testing.assert_allclose(episode.action, actions, atol=1e-9)
     np.testing.assert_allclose(episode.q, positions, atol=1e-9)
     assert episode.success == terminated
+
+
+@pytest.mark.parametrize("images", [False, True])
+def test_the_policy_system_takes_the_ports_the_observation_spec_declares(images):
+    built = diagrams.build_reach_diagram(diagrams.task_config("iiwa"), camera=images)
+    spec = built.observation_spec(images=images)
+    system = PolicySystem(lambda observation: np.zeros(6), spec)
+    names = [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]
+    assert sorted(names) == sorted(spec.ports) == sorted(spec.observation_space().spaces)
+    for name in OBSERVED:
+        assert system.GetInputPort(name).size() == built.diagram.GetOutputPort(name).size()
 
 
 def test_non_finite_policy_output_is_an_error():

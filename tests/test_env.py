@@ -236,14 +236,14 @@ def test_non_finite_observation_truncates_at_that_step():
 def test_ppo_trains_through_a_diverging_env():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from models import ReachPolicy, policy_kwargs
+    from models import PolicyOptions, ReachPolicy
     from training.algorithm import EncoderPPO
 
     venv = DummyVecEnv([lambda: diagrams.ReachEnv(config=_diverging_config(), camera=False)] * 2)
     graph = venv.envs[0].unwrapped.kinematic_graph
     model = EncoderPPO(
         ReachPolicy, venv, n_steps=32, batch_size=32, n_epochs=1, seed=0,
-        policy_kwargs=policy_kwargs("mlp", graph),
+        policy_kwargs=PolicyOptions("mlp", graph).kwargs(),
     )  # fmt: skip
     model.learn(total_timesteps=128)
     assert model.num_timesteps == 128

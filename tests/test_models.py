@@ -12,10 +12,11 @@ from models import (
     VARIANTS,
     EncoderTrainer,
     ImageEncoder,
+    PolicyOptions,
     ReachPolicy,
+    Variant,
     adjacency,
     normalized_adjacency,
-    policy_kwargs,
 )
 
 CHAIN = {2: [(0, 1)], 6: [(i, i + 1) for i in range(5)]}
@@ -38,7 +39,7 @@ def _graph(n):
 
 def _policy(variant, n, **options):
     obs_space, act_space = _spaces(n, camera=VARIANTS[variant].global_input == "image")
-    kwargs = policy_kwargs(variant, _graph(n), **options)
+    kwargs = PolicyOptions(variant, _graph(n), **options).kwargs()
     return ReachPolicy(obs_space, act_space, lambda _: 2.5e-4, **kwargs)
 
 
@@ -192,14 +193,35 @@ def test_encoder_features_and_prediction_shapes():
 def test_unknown_names_and_bad_combinations_raise():
     obs_space, act_space = _spaces(2)
     with pytest.raises(ValueError, match=r"unknown model .*; valid: cnn-gn"):
-        ReachPolicy(obs_space, act_space, lambda _: 1e-4, **policy_kwargs("resnet", _graph(2)))
+        PolicyOptions("resnet", _graph(2))
     with pytest.raises(ValueError, match="graph models only"):
         _policy("mlp", 2, input_models=False)
     with pytest.raises(ValueError, match="node_actions"):
         _policy("gn", 2, node_actions="both")
+    with pytest.raises(ValueError, match="needs graph"):
+        ReachPolicy(obs_space, act_space, lambda _: 1e-4, variant="gn")
     obs_space, act_space = _spaces(2, camera=False)
     with pytest.raises(ValueError, match="needs image observations"):
-        ReachPolicy(obs_space, act_space, lambda _: 1e-4, **policy_kwargs("cnn-gn", _graph(2)))
+        ReachPolicy(
+            obs_space, act_space, lambda _: 1e-4, **PolicyOptions("cnn-gn", _graph(2)).kwargs()
+        )
+    # A variant's parts are checked: a typo is an error, not an MLP.
+    with pytest.raises(ValueError, match=r"unknown actor 'gnc'; valid: gcn, mlp"):
+        Variant("image", True, True, "gnc")
+    with pytest.raises(ValueError, match=r"unknown global_input 'images'"):
+        Variant("images", True, True, "gcn")
+    with pytest.raises(ValueError, match="node_identity"):
+        Variant("target", True, True, "mlp", node_identity=True)
+
+
+def test_a_policy_saves_its_options_whole():
+    obs_space, act_space = _spaces(2)
+    options = PolicyOptions("cnn-gn", _graph(2), False, "shared", 0.5, 0.25)
+    policy = ReachPolicy(obs_space, act_space, lambda _: 1e-4, **options.kwargs())
+    saved = {k: policy._get_constructor_parameters()[k] for k in options.kwargs()}
+    assert PolicyOptions(**saved) == options == policy.options
+    assert (policy.encoder.pixel_mean, policy.encoder.pixel_std) == (0.5, 0.25)
+    assert policy.features_extractor.node_dim == 2  # raw [q, qdot]: no joint input model
 
 
 def test_fast_inference_pooling_equals_max_pool2d():
@@ -233,7 +255,7 @@ def test_node_identity_breaks_the_two_joint_symmetry_of_the_gn_actor():
     swapped = {**observation, "joint_state": joints.flip(1)}
     for name, symmetric in (("gn", True), ("gn-id", False)):
         assert VARIANTS[name].node_identity is not symmetric
-        policy = ReachPolicy(space, actions, lambda _: 1e-3, **policy_kwargs(name, graph))
+        policy = ReachPolicy(space, actions, lambda _: 1e-3, **PolicyOptions(name, graph).kwargs())
         with th.no_grad():
             for layer in policy.action_net.modules():  # larger outputs than the 0.01 init
                 if isinstance(layer, th.nn.Linear):

@@ -10,7 +10,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
 import diagrams
-from models import VARIANTS, ImageFeatureRolloutBuffer, ReachPolicy, policy_kwargs
+from models import VARIANTS, ImageFeatureRolloutBuffer, PolicyOptions, ReachPolicy
 from models.input_models import FEATURES_KEY
 from training.algorithm import EncoderPPO
 from training.checkpoints import load_policy
@@ -41,7 +41,7 @@ def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, encoder=None,
         n_steps=n_steps,
         batch_size=32,
         n_epochs=2,
-        policy_kwargs=policy_kwargs(variant, graph, **options),
+        policy_kwargs=PolicyOptions(variant, graph, **options).kwargs(),
         seed=0,
         device="cpu",
         **({"encoder": encoder} if encoder else {}),

@@ -22,7 +22,7 @@ from diagrams.config import task_config
 from tests.helpers import TINY_ARGS, cli_run_dir, rows, tiny_config, train_process, trained_run
 from training.algorithm import DecayingLearningRate
 from training.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
-from training.config import TrainConfig, train_config
+from training.config import SCHEMA, TrainConfig, train_config
 from training.envs import make_vec_env
 from training.loop import train
 from training.report import abandoned_markdown, abandoned_runs
@@ -380,6 +380,7 @@ def test_an_abandon_loss_that_is_no_limit_is_refused():
         with pytest.raises(ValueError, match=r"encoder\.abandon_loss must be a number >= 0"):
             train_config(encoder={"abandon_loss": value})
     data = json.loads(train_config().to_json())
+    del data["schema"]  # a file of before the schema, when the old names were written
     with pytest.raises(ValueError, match="warn_loss is abandon_loss's old name"):
         TrainConfig.from_dict({**data, "encoder": {"warn_loss": 1, "abandon_loss": 1}})
 
@@ -622,7 +623,8 @@ def test_unknown_names_are_clear_errors(capsys):
     assert main(["--set", "bogus=1"]) == 2
     assert "unknown setting 'bogus'" in capsys.readouterr().err
     assert main(["--env", "cartpole"]) == 2
-    assert "unknown task 'cartpole'; valid tasks: iiwa, panda, planar" in capsys.readouterr().err
+    valid = ", ".join(diagrams.TASKS)
+    assert f"unknown task 'cartpole'; valid tasks: {valid}, or a task" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
@@ -633,6 +635,23 @@ def test_unknown_names_are_clear_errors(capsys):
 def test_bad_settings_name_the_key(capsys, item, message):
     assert main(["--set", item]) == 2
     assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [(["--model", "mlp", "--node-actions", "dedicated"], "the ablations apply to the graph models"),
+     (["--model", "gn", "--set", "encoder.lr=-1"], "encoder.lr must be in (0, inf), got -1.0"),
+     (["--set", "gamma=2"], "ppo.gamma must be in (0, 1], got 2.0"),
+     (["--set", "gae_lambda=nan"], "ppo.gae_lambda must be in [0, 1], got nan"),
+     (["--set", "clip_range=-1"], "ppo.clip_range must be in (0, inf)"),
+     (["--set", "ent_coef=inf"], "ppo.ent_coef must be in [0, inf), got inf")],
+)  # fmt: skip
+def test_impossible_settings_are_refused_before_anything_is_written(
+    tmp_path, capsys, args, message
+):
+    assert main([*args, "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
 
 
 def test_settings_parse_to_their_types():
@@ -675,6 +694,11 @@ def test_config_json_is_validated(tmp_path):
         (run.path / "config.json").write_text(json.dumps({**data, key: value}))
         with pytest.raises(ValueError, match=message):
             RunFolder(run.path)
+    assert data["schema"] == SCHEMA
+    for schema in (SCHEMA + 1, "1", True):
+        (run.path / "config.json").write_text(json.dumps({**data, "schema": schema}))
+        with pytest.raises(ValueError, match=f"schema {schema!r}: this graphreach reads"):
+            RunFolder(run.path)
     bad_task = {**data, "task": {**data["task"], "velocity_gain": -1.0}}
     (run.path / "config.json").write_text(json.dumps(bad_task))
     with pytest.raises(ValueError, match="velocity_gain must be positive"):
@@ -685,7 +709,8 @@ def test_config_json_is_validated(tmp_path):
         ({"abandon_loss": -1.0}, r"\.encoder: encoder\.abandon_loss must be a number >= 0"),
         ({"warn_loss": 1.0, "abandon_loss": 1.0}, ": encoder: warn_loss is abandon_loss's old"),
     ]:
-        (run.path / "config.json").write_text(json.dumps({**data, "encoder": encoder}))
+        old = {key: value for key, value in data.items() if key != "schema"}  # names of then
+        (run.path / "config.json").write_text(json.dumps({**old, "encoder": encoder}))
         with pytest.raises(ValueError, match=where + message):
             RunFolder(run.path)
 

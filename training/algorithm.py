@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
 from models import EncoderTrainer, ImageFeatureRolloutBuffer, ReachPolicy
-from training.config import EncoderConfig, TrainConfig
+from training.config import EncoderConfig, PPOConfig, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -138,13 +140,22 @@ class EncoderPPO(PPO):
         return state_dicts, variables
 
 
+def ppo_kwargs(ppo: PPOConfig) -> dict[str, Any]:
+    """PPO's keyword arguments: ``ppo``'s fields, the schedule in place of the two lr fields."""
+    kwargs = dataclasses.asdict(ppo)
+    kwargs["learning_rate"] = DecayingLearningRate(
+        kwargs.pop("learning_rate"), kwargs.pop("lr_offset")
+    )
+    return kwargs
+
+
 def build_model(config: TrainConfig, env: VecEnv) -> EncoderPPO:
     """A new EncoderPPO for ``config`` on ``env``: PPO's settings passed by their own names."""
     graph = env.get_attr("kinematic_graph", [0])[0]
     return EncoderPPO(
         ReachPolicy,
         env,
-        **config.ppo.algorithm_kwargs(),
+        **ppo_kwargs(config.ppo),
         policy_kwargs=config.policy_kwargs(graph),
         encoder=config.encoder,
         update_threads=config.update_threads,

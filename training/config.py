@@ -22,7 +22,7 @@ from typing import Any
 
 from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_config
 from diagrams.config import parse_settings as parse_task_settings
-from models.variants import NODE_ACTIONS, variant
+from models.variants import PolicyOptions, check_ablations, variant
 from training.trial import AXIS, DEFAULT_PRESET, EXECUTION, SELECTION, TrialKey, defining, role
 
 TRAIN_PRESETS = ("paper", "authors-code", "table1")
@@ -53,21 +53,16 @@ class PPOConfig:
     def __post_init__(self) -> None:
         check_fields(self)
         _at_least_one(self, "n_steps", "batch_size", "n_epochs")
-        if not self.learning_rate > 0 or not 0 <= self.lr_offset <= 1:
-            raise ValueError(
-                f"learning_rate must be positive and lr_offset in [0, 1], got "
-                f"{self.learning_rate} and {self.lr_offset}"
-            )
+        for name, low, high in PPO_RANGES:
+            _within(self, name, low, high)
 
-    def algorithm_kwargs(self) -> dict[str, Any]:
-        """PPO's keyword arguments: these fields, the schedule in place of the two lr fields."""
-        from training.algorithm import DecayingLearningRate
 
-        kwargs = dataclasses.asdict(self)
-        kwargs["learning_rate"] = DecayingLearningRate(
-            kwargs.pop("learning_rate"), kwargs.pop("lr_offset")
-        )
-        return kwargs
+# (setting, low, high) of PPO's numbers; "(" and ")" exclude the end (SB3 checks none of them).
+PPO_RANGES = (
+    ("learning_rate", "(0", "inf)"), ("lr_offset", "[0", "1]"), ("clip_range", "(0", "inf)"),
+    ("vf_coef", "[0", "inf)"), ("ent_coef", "[0", "inf)"), ("gamma", "(0", "1]"),
+    ("gae_lambda", "[0", "1]"), ("max_grad_norm", "(0", "inf)"),
+)  # fmt: skip
 
 
 # The authors' code passed no batch size or epochs to PPO, so SB3's defaults ran.
@@ -98,6 +93,7 @@ class EncoderConfig:
     def __post_init__(self) -> None:
         check_fields(self)
         _at_least_one(self, "epochs", "batch_size", "abandon_steps")
+        _within(self, "lr", "(0", "inf)")
         if self.abandon_loss is not None and not 0 <= self.abandon_loss < math.inf:
             raise ValueError(
                 f"encoder.abandon_loss must be a number >= 0, or none, got {self.abandon_loss}"
@@ -144,8 +140,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         check_fields(self)
         _check("preset", self.preset, TRAIN_PRESETS)
-        _check("node_actions", self.node_actions, NODE_ACTIONS)
-        variant(self.model)
+        check_ablations(self.model, self.input_models, self.node_actions)
         _at_least_one(self, "steps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every")
         if self.workers is not None and self.workers < 0:
             raise ValueError(f"workers must be 0 (in-process) or more, got {self.workers}")
@@ -154,13 +149,11 @@ class TrainConfig:
 
     def policy_kwargs(self, graph: Any) -> dict:
         """The policy's ``policy_kwargs`` for this run, on the env's kinematic graph."""
-        from models import policy_kwargs
-
         camera = self.task.camera
-        return policy_kwargs(
+        return PolicyOptions(
             self.model, graph, self.input_models, self.node_actions,
             camera.pixel_mean, camera.pixel_std,
-        )  # fmt: skip
+        ).kwargs()  # fmt: skip
 
     @property
     def camera(self) -> bool:
@@ -212,7 +205,7 @@ class TrainConfig:
         return dataclasses.replace(self, **changes)
 
     def to_json(self) -> str:
-        return json.dumps(dataclasses.asdict(self), indent=2)
+        return json.dumps({"schema": SCHEMA, **dataclasses.asdict(self)}, indent=2)
 
     @classmethod
     def from_json(cls, path: Path) -> TrainConfig:
@@ -243,10 +236,23 @@ TASK_CHANGES_SINCE_FLAT = {
 }
 
 
+# config.json's layout: files without "schema" are older (read by their shape in _upgrade).
+SCHEMA = 1
+
+
 def _upgrade(data: Any) -> Any:
-    """A config.json of an older shape in today's: before the sub-configs (flat PPO and
-    encoder_* keys, no task), with the task as it was then; the encoder's renamed keys."""
+    """A config.json of an older shape in today's (the one place that reads old files): before
+    the sub-configs (flat PPO and encoder_* keys, no task), with the task as it was then; the
+    encoder's renamed keys."""
     if not isinstance(data, dict):
+        return data
+    data = dict(data)
+    schema = data.pop("schema", None)
+    if schema is not None:
+        if type(schema) is not int or not 1 <= schema <= SCHEMA:
+            raise ValueError(
+                f"schema {schema!r}: this graphreach reads config.json schemas up to {SCHEMA}"
+            )
         return data
     data = {"preset": "paper", **data}  # written before the presets, or when paper was the default
     if "ppo" in data:
@@ -287,6 +293,17 @@ def _renamed(encoder: Any) -> Any:
 def _check(what: str, value: str, valid: tuple[str, ...]) -> None:
     if value not in valid:
         raise ValueError(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
+
+
+def _within(config: Any, name: str, low: str, high: str) -> None:
+    """Raise a ValueError unless the setting is finite and in the interval "(0" .. "1]"."""
+    value = getattr(config, name)
+    lo, hi = float(low[1:]), float(high[:-1])
+    above = value > lo if low[0] == "(" else value >= lo
+    below = value < hi if high[-1] == ")" else value <= hi
+    if not (math.isfinite(value) and above and below):
+        owner = {PPOConfig: "ppo.", EncoderConfig: "encoder."}.get(type(config), "")
+        raise ValueError(f"{owner}{name} must be in {low}, {high}, got {value}")
 
 
 def _at_least_one(config: Any, *names: str) -> None:

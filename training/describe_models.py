@@ -11,7 +11,7 @@ from pathlib import Path
 from torch import nn
 
 import diagrams
-from models import NODE_ACTIONS, VARIANTS, ReachPolicy, policy_kwargs
+from models import NODE_ACTIONS, VARIANTS, PolicyOptions, ReachPolicy
 
 CONFIGS = [(variant, {}) for variant in VARIANTS] + [
     ("cnn-gn", {"input_models": False}),
@@ -50,7 +50,7 @@ def describe(task: str) -> str:
             env.observation_space,
             env.action_space,
             lambda _: 2.5e-4,
-            **policy_kwargs(variant, env.kinematic_graph, **options),
+            **PolicyOptions(variant, env.kinematic_graph, **options).kwargs(),
         )
         label = variant + "".join(f", {k}={v}" for k, v in options.items())
         ppo = sum(p.numel() for p in policy.ppo_parameters())
