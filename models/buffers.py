@@ -17,7 +17,7 @@ class ImageFeatureRolloutBuffer(DictRolloutBuffer):
 
     The encoder is fixed during PPO's epochs, so its features of the rollout's frames are
     computed once (``EncoderPPO.train`` hands them over with ``use_features``, in the flattened
-    order of ``frames_and_targets``) and every minibatch of every epoch reuses them. The uint8
+    order of ``frames_and_labels``) and every minibatch of every epoch reuses them. The uint8
     frames stay in ``observations["image"]`` for the encoder's own training.
 
     ``feature_source`` (set by EncoderPPO): the (frames, features) of the policy's last action
@@ -47,13 +47,13 @@ class ImageFeatureRolloutBuffer(DictRolloutBuffer):
 
     def collected_features(self) -> th.Tensor | None:
         """The features of every stored frame, from collection, in the order of
-        ``frames_and_targets``; None unless every step had them."""
+        ``frames_and_labels``; None unless every step had them."""
         if not (self.full and self._complete and self._collected is not None):
             return None
         return self._collected.transpose(0, 1).reshape(-1, self._collected.shape[-1])
 
     def use_features(self, features: th.Tensor) -> None:
-        """The image features of ``frames_and_targets()``'s frames, for this rollout's epochs."""
+        """The image features of ``frames_and_labels()``' frames, for this rollout's epochs."""
         self._features = features
 
     def _get_samples(self, batch_inds, env=None) -> DictRolloutBufferSamples:
@@ -67,9 +67,10 @@ class ImageFeatureRolloutBuffer(DictRolloutBuffer):
         observations = {**samples.observations, FEATURES_KEY: self._features[batch_inds]}
         return samples._replace(observations=observations)
 
-    def frames_and_targets(self) -> tuple[th.Tensor, th.Tensor]:
-        """All stored (image, normalised target) pairs, flattened over steps and envs."""
-        images, targets = self.observations["image"], self.observations["target"]
+    def frames_and_labels(self, labels: str = "target") -> tuple[th.Tensor, th.Tensor]:
+        """All stored frames with the observation ``labels`` of the same steps (the encoder
+        objective's labels), flattened over steps and envs."""
+        images, values = self.observations["image"], self.observations[labels]
         if not self.generator_ready:
-            images, targets = self.swap_and_flatten(images), self.swap_and_flatten(targets)
-        return th.as_tensor(images), th.as_tensor(targets)
+            images, values = self.swap_and_flatten(images), self.swap_and_flatten(values)
+        return th.as_tensor(images), th.as_tensor(values).flatten(1)

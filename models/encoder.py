@@ -6,34 +6,42 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from models.objectives import DEFAULT_OBJECTIVE, Objective, objective
+from models.variants import PIXEL_MEAN, PIXEL_STD
+
 IMAGE_FEATURES = 128  # m, the image feature vector's size
+LOSS_FUNCTIONS = {"mse": F.mse_loss}
+OUTPUT_FUNCTIONS = {"tanh": th.tanh, "linear": lambda x: x}
 
 
 class ImageEncoder(nn.Module):
-    """100x100 grey uint8 image -> 128 image features; a head predicts the normalised target.
+    """100x100 grey uint8 image -> 128 image features (the trunk); a head predicts what its
+    objective names (``models.objectives``; by default the normalised target).
 
     Two conv blocks (5x5, stride 1; 6 then 16 filters; 2x2 max-pool, ReLU), flatten to 7744,
-    FC1 (7744 -> m) + ReLU gives the features. The prediction head FC(m -> 84) + ReLU,
-    FC(84 -> 2) + tanh serves only the encoder's own loss. Pixels are normalised inside:
-    ``(x / 255 - pixel_mean) / pixel_std`` (defaults: the authors' 2D statistics).
-    Max-pooling runs before the ReLU (they commute), on a quarter of the activations.
-    Weights are orthogonal with gain sqrt(2), biases 0.
+    FC1 (7744 -> m) + ReLU gives the features. The head FC(m -> 84) + ReLU, FC(84 -> size) +
+    the objective's output (tanh for the target) serves only the encoder's own loss. Pixels are
+    normalised inside: ``(x / 255 - pixel_mean) / pixel_std`` (defaults: the authors' 2D
+    statistics). Max-pooling runs before the ReLU (they commute), on a quarter of the
+    activations. Weights are orthogonal with gain sqrt(2), biases 0.
     """
 
     def __init__(
         self,
         image_size: int = 100,
         features: int = IMAGE_FEATURES,
-        pixel_mean: float = 0.885,
-        pixel_std: float = 0.14,
+        pixel_mean: float = PIXEL_MEAN,
+        pixel_std: float = PIXEL_STD,
+        objective_name: str = DEFAULT_OBJECTIVE,
     ) -> None:
         super().__init__()
+        self.objective: Objective = objective(objective_name)
         self.conv1 = nn.Conv2d(1, 6, kernel_size=5)
         self.conv2 = nn.Conv2d(6, 16, kernel_size=5)
         side = ((image_size - 4) // 2 - 4) // 2
         self.fc1 = nn.Linear(16 * side * side, features)
         self.head_hidden = nn.Linear(features, 84)
-        self.head_out = nn.Linear(84, 2)
+        self.head_out = nn.Linear(84, self.objective.size)
         self.pixel_mean = pixel_mean
         self.pixel_std = pixel_std
         for layer in (self.conv1, self.conv2, self.fc1, self.head_hidden, self.head_out):
@@ -50,21 +58,23 @@ class ImageEncoder(nn.Module):
         x = F.relu(pool(self.conv2(x), 2))
         return F.relu(self.fc1(x.flatten(1)))
 
-    def predict_target(self, images: th.Tensor) -> th.Tensor:
-        """The normalised target (x, y) in [-1, 1]^2 predicted from the images."""
+    def predict(self, images: th.Tensor) -> th.Tensor:
+        """The head's prediction from the images (the normalised target (x, y) in [-1, 1]^2
+        for the target objective)."""
         return self.head(self.features(images))
 
     def head(self, features: th.Tensor) -> th.Tensor:
-        """The normalised target predicted from image features."""
-        return th.tanh(self.head_out(F.relu(self.head_hidden(features))))
+        """The head's prediction from image features."""
+        output = OUTPUT_FUNCTIONS[self.objective.output]
+        return output(self.head_out(F.relu(self.head_hidden(features))))
 
-    def loss(self, images: th.Tensor, targets: th.Tensor) -> th.Tensor:
-        """Mean squared error of the predicted normalised target."""
-        return self.feature_loss(self.features(images), targets)
+    def loss(self, images: th.Tensor, labels: th.Tensor) -> th.Tensor:
+        """The objective's loss of the prediction from the images against ``labels``."""
+        return self.feature_loss(self.features(images), labels)
 
-    def feature_loss(self, features: th.Tensor, targets: th.Tensor) -> th.Tensor:
+    def feature_loss(self, features: th.Tensor, labels: th.Tensor) -> th.Tensor:
         """The same from the images' features."""
-        return F.mse_loss(self.head(features), targets.float())
+        return LOSS_FUNCTIONS[self.objective.loss](self.head(features), labels.float())
 
     forward = features
 
@@ -89,16 +99,16 @@ class EncoderTrainer:
         self.epochs = epochs
         self.batch_size = batch_size
 
-    def fit(self, images: th.Tensor, targets: th.Tensor) -> float:
-        """Train on (images, normalised targets); return the mean minibatch loss of the last
-        epoch (in-sample: over frames it was just fitted to)."""
+    def fit(self, images: th.Tensor, labels: th.Tensor) -> float:
+        """Train on (images, the objective's labels); return the mean minibatch loss of the
+        last epoch (in-sample: over frames it was just fitted to)."""
         n = len(images)
         for _ in range(self.epochs):
             order = th.randperm(n)
             total = 0.0
             for start in range(0, n, self.batch_size):
                 batch = order[start : start + self.batch_size]
-                loss = self.encoder.loss(images[batch], targets[batch])
+                loss = self.encoder.loss(images[batch], labels[batch])
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 self.optimizer.step()

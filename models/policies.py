@@ -93,7 +93,11 @@ class ReachPolicy(ActorCriticPolicy):
 
     def _build(self, lr_schedule) -> None:
         self.encoder = (
-            ImageEncoder(pixel_mean=self.options.pixel_mean, pixel_std=self.options.pixel_std)
+            ImageEncoder(
+                pixel_mean=self.options.pixel_mean,
+                pixel_std=self.options.pixel_std,
+                objective_name=self.options.encoder_objective,
+            )
             if self.uses_images
             else None
         )

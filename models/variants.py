@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from models.objectives import DEFAULT_OBJECTIVE, objective
+
 GLOBAL_INPUTS = ("image", "target")
 ACTORS = ("gcn", "mlp")
 NODE_ACTIONS = ("pooled", "shared", "dedicated")
@@ -92,8 +94,8 @@ def graph_dict(graph: Any) -> dict:
 @dataclass(frozen=True)
 class PolicyOptions:
     """What ``models.ReachPolicy`` is built from, as PPO's ``policy_kwargs`` (``kwargs()``),
-    saved with the model: the variant by name, the env's kinematic graph, the ablations and
-    the image normalisation (the task camera's)."""
+    saved with the model: the variant by name, the env's kinematic graph, the ablations, the
+    image normalisation (the task camera's) and the encoder's objective."""
 
     variant: str
     graph: Any  # a KinematicGraph or graph_dict's form; kept in that form
@@ -101,9 +103,11 @@ class PolicyOptions:
     node_actions: str = "pooled"  # or per-node action heads: "shared", "dedicated"
     pixel_mean: float = PIXEL_MEAN
     pixel_std: float = PIXEL_STD
+    encoder_objective: str = DEFAULT_OBJECTIVE  # what the encoder's head predicts
 
     def __post_init__(self) -> None:
         check_ablations(self.variant, self.input_models, self.node_actions)
+        objective(self.encoder_objective)
         object.__setattr__(self, "graph", graph_dict(self.graph))
 
     @property

@@ -186,7 +186,7 @@ def test_encoder_features_and_prediction_shapes():
     encoder = ImageEncoder()
     images = th.randint(0, 256, (3, 1, 100, 100), dtype=th.uint8)
     assert encoder.features(images).shape == (3, 128)
-    prediction = encoder.predict_target(images)
+    prediction = encoder.predict(images)
     assert prediction.shape == (3, 2) and th.all(prediction.abs() <= 1)
 
 

@@ -125,7 +125,7 @@ def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
     assert isinstance(buffer, ImageFeatureRolloutBuffer)
     sample = next(buffer.get(batch_size=16))
     assert "image" not in sample.observations and FEATURES_KEY in sample.observations
-    frames, targets = buffer.frames_and_targets()
+    frames, targets = buffer.frames_and_labels()
     assert frames.dtype == th.uint8 and frames.shape == (128, 1, 100, 100)
     assert targets.shape == (128, 2)
     with th.no_grad():
@@ -148,7 +148,7 @@ def test_encoder_fitted_before_ppo_hands_ppo_the_fitted_encoders_features():
     before = copy.deepcopy(model.policy.encoder)
     trained_on = _learn_recording_ppo_features(model)
     buffer = model.rollout_buffer
-    frames, targets = buffer.frames_and_targets()
+    frames, targets = buffer.frames_and_labels()
     with th.no_grad():
         collected = before.features(frames)
         fitted = model.policy.encoder.features(frames)
@@ -192,6 +192,30 @@ def test_features_are_computed_again_when_collections_do_not_match_the_frames():
     model.learn(total_timesteps=128, callback=_ForwardOnOtherFrames())
     buffer = model.rollout_buffer
     assert buffer.collected_features() is None
-    frames, _ = buffer.frames_and_targets()
+    frames, _ = buffer.frames_and_labels()
     with th.no_grad():
         np.testing.assert_allclose(buffer._features, before.features(frames), atol=1e-5)
+
+
+def test_a_new_encoder_objective_is_one_registry_entry(monkeypatch):
+    """An objective registered by name reaches the encoder's head, its labels and its loss
+    through EncoderPPO, with nothing else changed: here, the joint state (6 x 5 on the iiwa)."""
+    from models import objectives
+
+    joints = objectives.Objective("joint_state", 30, "linear", "mse", abandon_loss=10.0)
+    monkeypatch.setitem(objectives.OBJECTIVES, "joints", joints)
+    model = _ppo("cnn-gn", task="iiwa", encoder_objective="joints")
+    head = model.policy.encoder.head_out
+    assert head.out_features == 30
+    before = head.weight.detach().clone()
+    model.learn(total_timesteps=128)
+    frames, labels = model.rollout_buffer.frames_and_labels("joint_state")
+    assert labels.shape == (128, 30) and not th.equal(head.weight, before)
+    with th.no_grad():  # the loss it reports is the objective's, on those labels
+        after_fit = float(model.policy.encoder.loss(frames, labels))
+    assert np.isfinite(model.encoder_loss) and after_fit == pytest.approx(
+        model.encoder_loss, rel=0.5
+    )
+    with pytest.raises(ValueError, match="unknown encoder objective 'depth'; valid: target"):
+        monkeypatch.delitem(objectives.OBJECTIVES, "joints")
+        train_config(encoder={"objective": "depth"})

@@ -45,11 +45,12 @@ def torch_threads(n: int):
 class EncoderPPO(PPO):
     """PPO whose policy's image encoder is trained apart, on each rollout's frames.
 
-    The encoder's update is ``encoder.epochs`` of Adam on MSE(predicted, true normalised target)
-    over the rollout's frames: after PPO's epochs (Algorithm 1), which then use the features
-    computed while collecting (the encoder is fixed until the rollout's end); or, with
-    ``encoder.fit_before_ppo`` (the authors' code), before them, which then use the fitted
-    encoder's features of the same frames. Without images (the full-state models) this is plain
+    The encoder's update is ``encoder.epochs`` of Adam on its objective's loss (by default
+    MSE(predicted, true normalised target); ``models.objectives``) over the rollout's frames:
+    after PPO's epochs (Algorithm 1), which then use the features computed while collecting
+    (the encoder is fixed until the rollout's end); or, with ``encoder.fit_before_ppo`` (the
+    authors' code), before them, which then use the fitted encoder's features of the same
+    frames. Without images (the full-state models) this is plain
     PPO.
 
     Threads: while the env workers step, inference runs on one PyTorch thread (spinning
@@ -104,7 +105,8 @@ class EncoderPPO(PPO):
             if self.encoder_trainer is None:
                 super().train()
                 return
-            frames, targets = self.rollout_buffer.frames_and_targets()
+            labels = self.policy.encoder.objective.labels
+            frames, targets = self.rollout_buffer.frames_and_labels(labels)
             frames, targets = frames.to(self.device), targets.to(self.device)
             features = self.rollout_buffer.collected_features()
             if features is None:

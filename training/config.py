@@ -22,6 +22,7 @@ from typing import Any
 
 from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_config
 from diagrams.config import parse_settings as parse_task_settings
+from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
 from models.variants import PolicyOptions, check_ablations, variant
 from training.trial import AXIS, DEFAULT_PRESET, EXECUTION, SELECTION, TrialKey, defining, role
 
@@ -77,6 +78,8 @@ FIT_BEFORE_PPO = {"paper": False, "authors-code": True, "table1": True}
 class EncoderConfig:
     """The encoder's own supervised training on each rollout's frames."""
 
+    # What its head predicts (``models.objectives``): the normalised target by default.
+    objective: str = DEFAULT_OBJECTIVE
     lr: float = 2.5e-4
     epochs: int = 2
     batch_size: int = 64
@@ -88,12 +91,13 @@ class EncoderConfig:
     # update that passes ``abandon_steps`` is abandoned, and a grid runs the next seed in its
     # place (docs/table1.md). None: never abandon.
     abandon_steps: int = role(SELECTION, default=50_000)
-    abandon_loss: float | None = role(SELECTION, default=0.5)
+    abandon_loss: float | None = role(SELECTION, default=OBJECTIVES[DEFAULT_OBJECTIVE].abandon_loss)
 
     def __post_init__(self) -> None:
         check_fields(self)
         _at_least_one(self, "epochs", "batch_size", "abandon_steps")
         _within(self, "lr", "(0", "inf)")
+        objective(self.objective)
         if self.abandon_loss is not None and not 0 <= self.abandon_loss < math.inf:
             raise ValueError(
                 f"encoder.abandon_loss must be a number >= 0, or none, got {self.abandon_loss}"
@@ -152,7 +156,7 @@ class TrainConfig:
         camera = self.task.camera
         return PolicyOptions(
             self.model, graph, self.input_models, self.node_actions,
-            camera.pixel_mean, camera.pixel_std,
+            camera.pixel_mean, camera.pixel_std, self.encoder.objective,
         ).kwargs()  # fmt: skip
 
     @property

@@ -113,7 +113,7 @@ def probe(
     losses = tuple(trainer.fit(frames[:split], targets[:split]) for _ in range(fits))
     truth = targets[split:].float()
     with th.no_grad():
-        predictions = encoder.predict_target(frames[split:])
+        predictions = encoder.predict(frames[split:])
     held_out = float(((predictions - truth) ** 2).mean())
     zero = float((truth**2).mean())
     return ProbeResult(

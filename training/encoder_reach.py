@@ -47,6 +47,8 @@ def reach_episodes(run_dir: Path, which: str, episodes: int, seed: int) -> list[
     policy, step = load_policy(path, config, *spaces, env.kinematic_graph)
     print(f"encoder: {path} (step {step:,})", flush=True)
     encoder = DeterministicPolicy(policy)
+    if not encoder.estimates_target:
+        raise ValueError(f"{run_dir}'s encoder predicts {config.encoder.objective}, not the target")
     scale = config.task.target_scale
     rng = np.random.default_rng(seed)
     targets = [sample_target(config.task, rng) for _ in range(episodes)]

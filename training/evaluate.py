@@ -35,12 +35,20 @@ class DeterministicPolicy:
     def __call__(self, observation: dict) -> np.ndarray:
         return self.policy.predict(observation, deterministic=True)[0]
 
+    @property
+    def estimates_target(self) -> bool:
+        """Whether its encoder predicts the target (its objective's labels)."""
+        encoder = getattr(self.policy, "encoder", None)
+        return encoder is not None and encoder.objective.labels == "target"
+
     def predict_target(self, observation: dict) -> np.ndarray:
         import torch as th
 
+        if not self.estimates_target:
+            raise ValueError("this policy's encoder does not predict the target")
         image = th.as_tensor(observation["image"][None])
         with th.no_grad():
-            return self.policy.encoder.predict_target(image)[0].numpy()
+            return self.policy.encoder.predict(image)[0].numpy()
 
 
 class EncodedTarget:
@@ -59,6 +67,11 @@ class EncodedTarget:
 
     def predict_target(self, observation: dict) -> np.ndarray:
         return self.encoder.predict_target(observation)
+
+
+def _estimates_target(policy: DeterministicPolicy | EncodedTarget) -> bool:
+    encoder = policy.encoder if isinstance(policy, EncodedTarget) else policy
+    return encoder.estimates_target
 
 
 def _is_step(text: str) -> bool:
@@ -213,6 +226,8 @@ def evaluate(
         )  # fmt: skip
         print(f"target from the encoder of {encoder_path} (step {encoder_step:,})", flush=True)
         policy = EncodedTarget(policy, DeterministicPolicy(encoder))
+        if not policy.encoder.estimates_target:
+            raise ValueError(f"{target_from}'s encoder does not predict the target")
     sees = images or target_from is not None
     visualizer = None
     if meshcat:
@@ -223,7 +238,7 @@ def evaluate(
         task,
         policy,
         camera=sees,
-        predict_target=policy.predict_target if sees else None,
+        predict_target=policy.predict_target if sees and _estimates_target(policy) else None,
         record_frames=video is not None,
         meshcat=visualizer,
     )
