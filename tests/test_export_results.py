@@ -29,21 +29,22 @@ def test_finished_runs_are_exported_without_checkpoints(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_a_best_model_exported_without_optimisers_evaluates_as_the_original(tmp_path, capsys):
+def test_models_exported_without_optimisers_evaluate_as_the_originals(tmp_path, capsys):
     grid = tmp_path / "grid"
     run = trained_run(grid, "seeing", model="cnn-gn", steps=512)
-    assert main([str(grid), str(tmp_path / "out"), "--best-model"]) == 0
-    slim = tmp_path / "out" / "seeing" / "best_model.zip"
-    with zipfile.ZipFile(slim) as archive:
-        assert not [n for n in archive.namelist() if "optimizer" in n]
-    assert slim.stat().st_size < run.best_model.stat().st_size / 2
-    capsys.readouterr()
-    args = ["--episodes", "2", "--model", "best"]
-    assert evaluate_main([str(run.path), *args]) == 0
-    original = capsys.readouterr().out
-    assert evaluate_main([str(slim.parent), *args]) == 0
-    exported = capsys.readouterr().out
-    assert original.splitlines()[1:] == exported.splitlines()[1:]  # all but the model's path
+    assert main([str(grid), str(tmp_path / "out"), "--models"]) == 0
+    for which, original in (("best", run.best_model), ("final", run.final_model)):
+        slim = tmp_path / "out" / "seeing" / original.name
+        with zipfile.ZipFile(slim) as archive:
+            assert not [n for n in archive.namelist() if "optimizer" in n]
+        assert slim.stat().st_size < original.stat().st_size / 2
+        capsys.readouterr()
+        args = ["--episodes", "2", "--model", which]
+        assert evaluate_main([str(run.path), *args]) == 0
+        scored = capsys.readouterr().out
+        assert evaluate_main([str(slim.parent), *args]) == 0
+        exported = capsys.readouterr().out
+        assert scored.splitlines()[1:] == exported.splitlines()[1:]  # all but the model's path
 
 
 def test_a_symlinked_record_is_not_exported(tmp_path, capsys):
@@ -58,6 +59,25 @@ def test_a_symlinked_record_is_not_exported(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "exported 0 runs" in captured.out and "eval.csv is not a plain file" in captured.err
     assert not (tmp_path / "out" / "linked").exists()
+
+
+@pytest.mark.parametrize("link", ["eval.csv", "monitor"])
+def test_nothing_is_written_through_a_link_in_the_destination(tmp_path, capsys, link):
+    """A results folder in git can carry a link (a pulled commit): eval.csv -> a file outside,
+    or monitor/ -> a folder outside; the export must not write through it."""
+    grid = tmp_path / "grid"
+    trained_run(grid, "run")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "precious.txt").write_text("keep me")
+    out = tmp_path / "out" / "run"
+    out.mkdir(parents=True)
+    (out / link).symlink_to(outside / "precious.txt" if link == "eval.csv" else outside)
+    assert main([str(grid), str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "exported 0 runs" in captured.out and "refusing to write through it" in captured.err
+    assert [p.name for p in outside.iterdir()] == ["precious.txt"]
+    assert (outside / "precious.txt").read_text() == "keep me"
 
 
 @pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="no git")

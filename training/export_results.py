@@ -1,14 +1,16 @@
 """Copy the records of finished trials into a results folder for git: never checkpoints.
 
-    python -m training.export_results GRID_DIR docs/results/table1/runs [--all] [--best-model]
+    python -m training.export_results GRID_DIR docs/results/table1/runs [--all] [--models]
 
 For every run folder under GRID_DIR (finished and abandoned ones; ``--all`` also unfinished
 ones, marked by their last step): config.json, eval.csv, abandoned.json (if the restart rule
 abandoned it), the monitor CSVs and ``scalars.csv``, the TensorBoard
 scalars (encoder loss, entropy, value loss, learning rate, evaluation...) as one long table
-(tag, step, value). ``--best-model`` adds best_model.zip without the optimisers' states (about
-5 MB for an image model): ``training.evaluate`` reads it from the exported folder, e.g. for a
-demo video.
+(tag, step, value). ``--models`` adds best_model.zip and final_model.zip without the
+optimisers' states (about 5 MB each for an image model): ``training.evaluate`` reads them from
+the exported folder (``--model best|final``), e.g. for a demo video. Every file is written
+atomically, and never through a symbolic link in the destination (a git work tree, where a
+pulled commit can carry one).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from training.run import ABANDONED, CONFIG, RunFolder, write_text_atomic
+from training.run import ABANDONED, CONFIG, RunFolder, atomic_path, write_text_atomic
 
 
 def scalars(run: RunFolder) -> pd.DataFrame:
@@ -49,24 +51,38 @@ def scalars(run: RunFolder) -> pd.DataFrame:
     )
 
 
-def export(run: RunFolder, out: Path, best_model: bool = False) -> None:
-    """Copy the run's records (and its best model without optimiser states) to ``out``; a
-    symbolic link among them (which could point anywhere) is a ValueError, before anything is
-    written."""
+def export(run: RunFolder, out: Path, models: bool = False) -> None:
+    """Copy the run's records (and its best and final models without optimiser states) to
+    ``out``; a symbolic link among them or on the way to ``out``'s files (either could point
+    anywhere) is a ValueError, before anything is written."""
     names = [CONFIG, *(n for n in (run.eval_log.name, ABANDONED) if (run.path / n).exists())]
     names += [f"monitor/{p.name}" for p in sorted((run.path / "monitor").glob("*.monitor.csv"))]
-    models = [run.best_model.name] if best_model and run.best_model.exists() else []
-    for name in names + models:
+    zips = [p.name for p in (run.best_model, run.final_model) if models and p.exists()]
+    for name in names + zips:
         if (run.path / name).is_symlink() or not (run.path / name).is_file():
             raise ValueError(f"{run.path / name} is not a plain file: not exported")
+    for name in [*names, *zips, "scalars.csv"]:
+        _check_destination(out, name)
     for name in names:
-        (out / name).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(run.path / name, out / name)
+        with atomic_path(out / name) as tmp:
+            shutil.copyfile(run.path / name, tmp)
     write_text_atomic(out / "scalars.csv", scalars(run).to_csv(index=False))
-    if models:
+    if zips:
         from training.checkpoints import save_policy_only
 
-        save_policy_only(run.best_model, out / run.best_model.name)
+        for name in zips:
+            save_policy_only(run.path / name, out / name)
+
+
+def _check_destination(out: Path, name: str) -> None:
+    """Raise a ValueError if ``out / name`` or a folder on the way from ``out`` is a link."""
+    path = out
+    for part in Path(name).parts:
+        path = path / part
+        if path.is_symlink():
+            raise ValueError(f"{path} is a symbolic link: refusing to write through it")
+    if out.is_symlink():
+        raise ValueError(f"{out} is a symbolic link: refusing to write through it")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("out", type=Path)
     parser.add_argument("--all", action="store_true", help="unfinished runs too")
     parser.add_argument(
-        "--best-model", action="store_true", help="best_model.zip too, without optimiser states"
+        "--models",
+        action="store_true",
+        help="best_model.zip and final_model.zip too, without optimiser states",
     )
     args = parser.parse_args(argv)
     exported = 0
@@ -91,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (run.finished or abandoned or args.all):
             continue
         try:
-            export(run, args.out / config.parent.relative_to(args.grid_dir), args.best_model)
+            export(run, args.out / config.parent.relative_to(args.grid_dir), args.models)
         except ValueError as error:
             print(f"skipped {config.parent}: {error}", file=sys.stderr)
             continue
