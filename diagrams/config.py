@@ -88,6 +88,11 @@ class TaskConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.name in ("", ".", "..") or "/" in self.name or not self.name.isprintable():
+            raise ValueError(
+                f"task name {self.name!r} must be one plain name (no '/', '..' or control "
+                "characters): it names run folders"
+            )
         if self.target_sampler not in TARGET_SAMPLERS:
             raise ValueError(
                 f"unknown target_sampler {self.target_sampler!r}; "

@@ -724,6 +724,18 @@ def test_missing_and_corrupt_run_folders_are_clear_errors(tmp_path, capsys):
     assert "cannot read the run configuration" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("name", ["../../x", "/tmp/x", "a/b/c", "..", "new\nline"])
+def test_a_run_folder_stays_under_out(tmp_path, capsys, name):
+    out = tmp_path / "deep" / "out"
+    assert main(["--model", "gn", "--name", name, "--out", str(out)]) == 2
+    assert "is not one plain folder name" in capsys.readouterr().err
+    task = tmp_path / "evil.task.toml"
+    task.write_text(f'inherits = "planar"\nname = {json.dumps(name)}\n')
+    assert main(["--env", str(task), "--model", "gn", "--out", str(out)]) == 2
+    assert f"task name {name!r} must be one plain name" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["evil.task.toml"]
+
+
 def test_an_existing_run_folder_is_not_overwritten(tmp_path, capsys):
     RunFolder.create(train_config(env="planar", model="mlp"), tmp_path)
     assert main(["--env", "planar", "--model", "mlp", "--out", str(tmp_path)]) == 2

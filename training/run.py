@@ -96,7 +96,15 @@ class RunFolder:
 
     @classmethod
     def create(cls, config: TrainConfig, out: Path, name: str | None = None) -> RunFolder:
-        path = Path(out) / (name or config.name)
+        """A new run folder ``out / name`` (default: the trial's name), which must be one
+        folder name: a run folder stays under ``out``."""
+        name = name or config.name
+        if name in ("", ".", "..") or Path(name).name != name or not name.isprintable():
+            raise ValueError(
+                f"run folder name {name!r} is not one plain folder name (no '/', '..' or "
+                "control characters; a task file's name becomes part of it)"
+            )
+        path = Path(out) / name
         if path.exists() and any(path.iterdir()):
             raise FileExistsError(
                 f"run folder {path} exists: continue it with --resume {path}, "
