@@ -502,6 +502,19 @@ def test_a_final_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys)
     assert not run.finished  # it was not: its final model came from the discarded steps
 
 
+def test_a_run_stopped_during_its_final_evaluation_is_not_finished_without_it(tmp_path):
+    """A second Ctrl-C during the final evaluation quits after the last checkpoint (at the
+    full budget) and before the final row and model: the resume evaluates, then finishes."""
+    run = trained_run(tmp_path, steps=512, checkpoint_every=256, eval_every=1024)
+    rows = run.eval_rows()
+    assert [row["step"] for row in rows] == [0, 512]  # the last one after training
+    run.write_eval_rows(rows[:-1])
+    run.final_model.unlink()  # as the quit left it: the checkpoint at 512, nothing after
+    assert train(run, resume=True)["status"] == "finished"
+    assert run.eval_rows() == rows and run.finished  # the same evaluation, again
+    assert model_step(run.final_model) == 512
+
+
 @pytest.mark.slow
 def test_a_resume_without_a_checkpoint_starts_over_cleanly(tmp_path):
     run = trained_run(tmp_path)

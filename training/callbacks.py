@@ -46,6 +46,16 @@ class Evaluation(BaseCallback):
         if self.num_timesteps > self.done_at and self.num_timesteps % self.every == 0:
             self.evaluate()
 
+    def catch_up(self, model) -> None:
+        """Outside ``learn``: evaluate ``model`` at its step unless eval.csv has that row
+        (a run stopped during its final evaluation is not finished without it)."""
+        self.init_callback(model)
+        self.num_timesteps = model.num_timesteps  # (SB3 sets it at each step of learn)
+        self.rows = self.run.eval_rows()
+        self.best = self._best_model_return()
+        if self.num_timesteps > self.done_at:
+            self.evaluate()
+
     def _best_model_return(self) -> float:
         """The evaluated return of best_model.zip's weights; -inf without one."""
         if not self.run.best_model.exists():

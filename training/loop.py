@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
-from training.algorithm import build_model
+from training.algorithm import build_model, torch_threads
 from training.callbacks import (
     AbandonFrozenEncoder,
     Checkpoints,
@@ -116,11 +116,13 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             rollouts = f"whole rollouts of {config.rollout:,}"
             say(f"{config.steps:,} steps asked: {total:,} will run ({rollouts})")
         model.set_logger(configure(str(run.tensorboard), ["tensorboard"]))
-        if model.num_timesteps >= total:
+        evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run)
+        if model.num_timesteps >= total:  # trained: finished once evaluated and saved
             if not run.finished:
+                with torch_threads(1):  # as every evaluation (EncoderPPO.learn)
+                    evaluation.catch_up(model)
                 save_model(model, run.final_model)
             return {"run": str(run.path), "steps": model.num_timesteps, "status": "finished"}
-        evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run)
         abandon = AbandonFrozenEncoder(config.encoder, config.rollout, run)
         callbacks = [stop, abandon, evaluation, Checkpoints(config.checkpoint_every, run)]
         callbacks += [Progress(total, evaluation), *extra]
