@@ -502,6 +502,30 @@ def test_a_final_model_of_discarded_steps_is_removed_on_resume(tmp_path, capsys)
     assert not run.finished  # it was not: its final model came from the discarded steps
 
 
+def test_an_evaluation_says_what_it_is_doing(tmp_path, capsys):
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from training.algorithm import build_model
+    from training.callbacks import Evaluation
+    from training.envs import make_vec_env
+
+    run = RunFolder.create(tiny_config(eval_episodes=3), tmp_path)
+    env = VecMonitor(make_vec_env(run.config, 3))
+    try:
+        model = build_model(run.config, env)
+        model.set_logger(configure(str(run.tensorboard), []))
+        evaluation = Evaluation(env, 512, 0, run, report_every_s=0.0)
+        evaluation.init_callback(model)
+        evaluation.evaluate()
+    finally:
+        env.close()
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "evaluating 3 episodes at step 0"
+    assert "evaluation: 0 of 3 episodes done" in lines[1]  # untrained: to the time limit
+    assert lines[-1].startswith("  evaluation: 3 of 3 episodes done") and evaluation.duration > 0
+
+
 def test_a_run_stopped_during_its_final_evaluation_is_not_finished_without_it(tmp_path):
     """A second Ctrl-C during the final evaluation quits after the last checkpoint (at the
     full budget) and before the final row and model: the resume evaluates, then finishes."""

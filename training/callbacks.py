@@ -26,11 +26,15 @@ class Evaluation(BaseCallback):
     targets. Logs eval/* to TensorBoard, rewrites eval.csv (atomically), keeps best_model.zip.
     """
 
-    def __init__(self, env: VecEnv, every: int, seed: int, run: RunFolder) -> None:
+    def __init__(
+        self, env: VecEnv, every: int, seed: int, run: RunFolder, report_every_s: float = 30.0
+    ) -> None:
         super().__init__()
         self.env, self.every, self.seed, self.run = env, every, seed, run
+        self.report_every_s = report_every_s  # a line on the episodes done, so often
         self.rows: list[dict] = []
         self.best = -np.inf
+        self.duration = 0.0  # seconds the last evaluation took
 
     @property
     def last(self) -> dict | None:
@@ -70,10 +74,19 @@ class Evaluation(BaseCallback):
 
     def evaluate(self) -> dict:
         successes: list[bool] = []
+        episodes = self.env.num_envs
+        start = last_report = time.monotonic()
+        say(f"evaluating {episodes} episodes at step {self.num_timesteps:,}")
 
         def record_success(local: dict, _globals: dict) -> None:
+            nonlocal last_report
             if local["done"]:
                 successes.append(bool(local["info"].get("is_success", False)))
+            now = time.monotonic()
+            if now - last_report >= self.report_every_s:
+                last_report = now
+                done = f"{len(successes)} of {episodes} episodes done"
+                say(f"  evaluation: {done}, {now - start:.0f} s")
 
         self.env.seed(self.seed)
         returns, lengths = evaluate_policy(
@@ -91,6 +104,7 @@ class Evaluation(BaseCallback):
             "mean_length": float(np.mean(lengths)),
             "success_rate": float(np.mean(successes)) if successes else 0.0,
         }
+        self.duration = time.monotonic() - start
         self.rows.append(row)
         self.run.write_eval_rows(self.rows)
         for key in ("mean_return", "mean_length", "success_rate"):
@@ -280,7 +294,8 @@ class Progress(BaseCallback):
         if now - self._last_print >= self.every_s:
             self._last_print = now
             rate = (self.num_timesteps - self._start_steps) / max(now - self._start_time, 1e-9)
-            eta = (self.total - self.num_timesteps) / max(rate, 1e-9)
+            # The rate holds the evaluations so far; the final one comes after the last step.
+            eta = (self.total - self.num_timesteps) / max(rate, 1e-9) + self.evaluation.duration
             summary = self._summary()
             say(
                 f"step {self.num_timesteps:,}/{self.total:,}, {rate:.0f} steps/s, "

@@ -126,9 +126,6 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         abandon = AbandonFrozenEncoder(config.encoder, config.rollout, run)
         callbacks = [stop, abandon, evaluation, Checkpoints(config.checkpoint_every, run)]
         callbacks += [Progress(total, evaluation), *extra]
-        evaluated = {row["step"] for row in run.eval_rows()}
-        if model.num_timesteps % config.eval_every == 0 and model.num_timesteps not in evaluated:
-            say(f"evaluating {config.eval_episodes} episodes at step {model.num_timesteps:,}")
         start, start_steps = time.monotonic(), model.num_timesteps
         try:
             model.learn(
