@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
-# Table 1, stage 1 (issue 8): what is left of it, the two CNN-GN pilots in Table 1's setting
-# (`table1`, the encoder fitted before PPO's epochs), seed 0, 1M steps. Every other stage-1
-# trial finished by session 6 (records in runs/).
-# Since session 7 one trial at a time, with both CPUs and two update threads (22 % faster for
-# cnn-gn than one thread, BENCHMARKS.md): the planar pilot first, then the iiwa pilot. A
-# session is 3 hours and a new machine loses the checkpoints, so the cheaper pilot goes first.
+# Table 1, stage 1: its last trials, the two CNN-GN pilots in Table 1's setting (`table1`, the
+# encoder fitted before PPO's epochs), seed 0, 1M steps; the state cells' records are in runs/.
+# One trial at a time, with both CPUs and two update threads (22 % faster for cnn-gn than one
+# thread, BENCHMARKS.md): the planar pilot first, then the iiwa pilot, the cheaper one first
+# in case the machine and its checkpoints are lost before both end.
 # Each command names exactly one trial (--seeds 1: seed 0). With the restart rule an image cell
 # whose seed is abandoned runs the next seeds too: never give one cell to two commands at once.
 # Run it from inside the frozen checkout (Python imports `training` from the working
