@@ -422,6 +422,25 @@ def test_resume_with_more_steps_trains_on_and_other_flags_are_refused(tmp_path, 
     assert main(["--resume", str(run.path), "--seed", "3"]) == 2
 
 
+def test_every_flag_is_a_setting_or_says_where_the_run_goes_and_resume_refuses_each():
+    from training.train import SETTINGS, parser, resumed_run
+
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    assert set(SETTINGS) <= fields
+    flags = {a.dest: a.option_strings[0] for a in parser()._actions if a.dest != "help"}
+    assert (
+        set(flags) - fields == {"no_input_models", "steps", "out", "name", "resume", "set"} - fields
+    )
+    values = {"no_input_models": [], "set": ["gamma=0.9"], "model": ["gn"], "preset": ["paper"],
+              "node_actions": ["shared"], "env": ["iiwa"]}  # fmt: skip
+    for dest, flag in flags.items():
+        if dest in ("resume", "steps"):
+            continue
+        args = parser().parse_args(["--resume", "some/run", flag, *values.get(dest, ["7"])])
+        with pytest.raises(ValueError, match=f"drop {flag} "):
+            resumed_run(args)
+
+
 # Run folders that come from someone else.
 
 PICKLE_PAYLOAD = b"cos\nsystem\n(S'touch {marker}'\ntR."

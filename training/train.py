@@ -91,8 +91,12 @@ def resumed_run(args: argparse.Namespace):
     """The run folder to continue; only ``--steps`` may change, to train on to a new total."""
     from training.run import RunFolder
 
-    given = [f"--{k.replace('_', '-')}" for k in SETTINGS if getattr(args, k) is not None]
-    given += ["--set"] * bool(args.set) + ["--no-input-models"] * args.no_input_models
+    defaults = parser()
+    given = [
+        f"--{name.replace('_', '-')}"
+        for name, value in vars(args).items()
+        if name not in ("resume", "steps") and value != defaults.get_default(name)
+    ]
     if given:
         raise ValueError(
             f"--resume continues the run with its own settings; drop {given[0]} "
