@@ -24,14 +24,14 @@ from pydrake.systems.sensors import CameraInfo, ImageGrey8U, ImageRgba8U, RgbdSe
 from diagrams.config import CameraConfig
 
 RENDERER = "vtk"
-# Mesa's llvmpipe renders a 100x100 frame faster on one thread than on several (1.6 vs 2.5 ms).
+# Mesa's llvmpipe renders a 100x100 frame faster on one thread than on several (BENCHMARKS.md).
 os.environ.setdefault("LP_NUM_THREADS", "0")
 
 
 def _lights(config: CameraConfig) -> list[LightParameter]:
     """A headlight for the flat 2D scene; a sun and a soft fill light for the 3D scene.
 
-    No shadows: on the software rasteriser they cost 5-30 ms a frame.
+    No shadows: on the software rasteriser they cost several frames' time (BENCHMARKS.md).
     """
     if not config.sun:
         return []  # RenderEngineVtk's default: one headlight, flat colours seen from above

@@ -82,8 +82,8 @@ class ImageEncoder(nn.Module):
 def _max_pool_2x2(x: th.Tensor, kernel_size: int = 2) -> th.Tensor:
     """2x2 max-pooling, stride 2, as the maximum of four strided views (even sizes only).
 
-    On the CPU this is 3x faster than F.max_pool2d's forward on channels-last tensors; its
-    autograd backward is slower, so training keeps F.max_pool2d.
+    On the CPU this is faster than F.max_pool2d's forward on channels-last tensors; its
+    autograd backward is slower, so training keeps F.max_pool2d (BENCHMARKS.md).
     """
     assert kernel_size == 2 and x.shape[-1] % 2 == 0 and x.shape[-2] % 2 == 0
     top = th.maximum(x[..., 0::2, 0::2], x[..., 0::2, 1::2])

@@ -120,7 +120,7 @@ class ReachPolicy(ActorCriticPolicy):
 
     def image_features(self, images: th.Tensor, chunk: int = 128) -> th.Tensor:
         """The encoder's features of a batch of frames, outside autograd, ``chunk`` frames a
-        call (0.15 ms a frame at 128, 0.36 ms at 1,024, which falls out of cache)."""
+        call (larger chunks fall out of cache: BENCHMARKS.md)."""
         with th.no_grad():
             return th.cat(
                 [self.encoder.features(images[i : i + chunk]) for i in range(0, len(images), chunk)]

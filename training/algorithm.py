@@ -54,9 +54,8 @@ class EncoderPPO(PPO):
     PPO.
 
     Threads: while the env workers step, inference runs on one PyTorch thread (spinning
-    intra-op threads would take the workers' cores: measured 2.6x slower with a neighbour,
-    BENCHMARKS.md); the updates, while the workers idle, run on ``update_threads`` (None:
-    one per core).
+    intra-op threads would take the workers' cores, BENCHMARKS.md); the updates, while the
+    workers idle, run on ``update_threads`` (None: one per core).
     """
 
     def __init__(
