@@ -31,6 +31,8 @@ import sdf
 TASK_SUFFIX = ".task.toml"
 TARGET_SAMPLERS = ("disc-uniform-area", "signed-radius", "annulus")
 BASE_PRESET = "paper"
+MAX_EPISODE_STEPS = 100_000
+MAX_PLANT_STEPS_PER_CONTROL = 1_000
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,14 @@ class TaskConfig:
             raise ValueError(
                 f"control_period {self.control_period} must be a whole multiple of "
                 f"plant_time_step {self.plant_time_step}"
+            )
+        # Bounds that keep an episode finite in time: a config.json from someone else could
+        # otherwise make one evaluation (or the report's scripted reach) run for ever.
+        if steps > MAX_PLANT_STEPS_PER_CONTROL or self.max_steps > MAX_EPISODE_STEPS:
+            raise ValueError(
+                f"an episode may have at most {MAX_EPISODE_STEPS:,} steps of at most "
+                f"{MAX_PLANT_STEPS_PER_CONTROL:,} plant steps each; got max_steps "
+                f"{self.max_steps:,} and {steps:g} plant steps a control period"
             )
 
     @property

@@ -124,6 +124,11 @@ def test_task_file_errors_name_the_file(tmp_path):
         diagrams.task_config("planar", "fast")
     with pytest.raises(ValueError, match="velocity_gain must be positive"):
         diagrams.task_config("planar", velocity_gain=-1.0)
+    # Bounds that keep an episode finite (a hostile config.json hung the report).
+    with pytest.raises(ValueError, match="at most 1,000 plant steps each"):
+        diagrams.task_config("planar", plant_time_step=2e-8)
+    with pytest.raises(ValueError, match="got max_steps 9,223,372,036,854,775,807"):
+        diagrams.task_config("planar", max_steps=2**63 - 1)
 
 
 def test_a_task_file_inherits_its_base_and_its_presets(tmp_path):

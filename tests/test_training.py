@@ -24,9 +24,10 @@ from training.algorithm import DecayingLearningRate
 from training.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
 from training.config import SCHEMA, TrainConfig, train_config
 from training.envs import make_vec_env
+from training.files import atomic_path
 from training.loop import train
 from training.report import abandoned_markdown, abandoned_runs
-from training.run import SUBFOLDERS, RunFolder, atomic_path
+from training.run import SUBFOLDERS, RunFolder
 from training.train import main
 from training.vec_env import MultiEnvVecEnv
 
@@ -444,6 +445,37 @@ def test_every_flag_is_a_setting_or_says_where_the_run_goes_and_resume_refuses_e
 # Run folders that come from someone else.
 
 PICKLE_PAYLOAD = b"cos\nsystem\n(S'touch {marker}'\ntR."
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "huge"])
+def test_a_hostile_record_is_refused_not_read(tmp_path, kind):
+    """A FIFO would hang a reader, /dev/zero or an 8 GiB sparse file exhaust its memory."""
+    run = RunFolder.create(tiny_config(), tmp_path)
+    run.eval_log.unlink(missing_ok=True)
+    if kind == "fifo":
+        os.mkfifo(run.eval_log)
+    elif kind == "device":
+        run.eval_log.symlink_to("/dev/zero")
+    else:
+        with open(run.eval_log, "wb") as f:
+            f.truncate(8 * 2**30)
+    with pytest.raises(ValueError, match=r"eval\.csv (is not a plain file|has 8,589,934,592 B)"):
+        run.eval_rows()
+    config = run.path / "config.json"
+    config.rename(run.path / "real.json")
+    config.symlink_to(run.path / "real.json")
+    with pytest.raises(ValueError, match=r"config\.json is not a plain file"):
+        RunFolder(run.path)
+
+
+def test_a_model_zip_that_unpacks_too_large_is_refused(tmp_path, monkeypatch):
+    import training.checkpoints
+
+    run = trained_run(tmp_path, steps=128, n_envs=2, checkpoint_every=64)
+    assert model_step(run.final_model) == 128
+    monkeypatch.setattr(training.checkpoints, "MAX_MEMBER_BYTES", 500_000)  # under its members
+    with pytest.raises(ValueError, match=r"corrupt model file .*: member \S+ unpacks to"):
+        model_step(run.final_model)
 
 
 @pytest.mark.slow

@@ -26,7 +26,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from models import ReachPolicy
 from training.algorithm import EncoderPPO, build_model
 from training.config import TrainConfig
-from training.run import RunFolder, atomic_path
+from training.files import atomic_path, check_plain_file, read_record
+from training.run import RunFolder
 
 # Plain counters of the algorithm restored from a checkpoint's data (the rest is rebuilt).
 COUNTERS = ("num_timesteps", "_n_updates", "_episode_num")
@@ -62,10 +63,20 @@ def save_checkpoint(
     return path
 
 
+# The most a model zip's member may hold unpacked: an image model's is about 15 MB; more is a
+# zip bomb, which would exhaust memory when read.
+MAX_MEMBER_BYTES = 2**28
+
+
 def _read_data(path: Path) -> dict:
-    """The plain JSON ``data`` of an SB3 zip; ValueError if it does not read."""
+    """The plain JSON ``data`` of an SB3 zip, after checking that the zip is a plain file whose
+    members are of bounded size (``MAX_MEMBER_BYTES``); ValueError if it does not read."""
     try:
+        check_plain_file(path, limit=4 * MAX_MEMBER_BYTES)
         with zipfile.ZipFile(path) as archive:
+            for member in archive.infolist():
+                if member.file_size > MAX_MEMBER_BYTES:
+                    raise ValueError(f"member {member.filename} unpacks to {member.file_size:,} B")
             return json.loads(archive.read("data").decode())
     except Exception as error:  # zipfile and json each raise their own
         raise ValueError(f"corrupt model file {path}: {type(error).__name__}: {error}") from error
@@ -155,7 +166,7 @@ def latest_checkpoint(run: RunFolder, n_envs: int | None = None) -> Path | None:
 def read_rng(run: RunFolder, checkpoint: Path) -> dict:
     path = run.rng_path(checkpoint)
     try:
-        states = json.loads(path.read_text())
+        states = json.loads(read_record(path))
         _check_rng(states)
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"missing or corrupt RNG states {path.name}: {error}") from error

@@ -24,6 +24,7 @@ from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_con
 from diagrams.config import parse_settings as parse_task_settings
 from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
 from models.variants import PolicyOptions, check_ablations, variant
+from training.files import read_record
 from training.trial import AXIS, DEFAULT_PRESET, EXECUTION, SELECTION, TrialKey, defining, role
 
 TRAIN_PRESETS = ("paper", "authors-code", "table1")
@@ -214,8 +215,8 @@ class TrainConfig:
     @classmethod
     def from_json(cls, path: Path) -> TrainConfig:
         try:
-            data = json.loads(Path(path).read_text())
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as error:
+            data = json.loads(read_record(Path(path)))
+        except (OSError, json.JSONDecodeError) as error:
             raise ValueError(f"cannot read the run configuration {path}: {error}") from error
         return cls.from_dict(data, str(path))
 

@@ -223,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.csv is not None:
         import pandas as pd
 
-        from training.run import atomic_path
+        from training.files import atomic_path
 
         with atomic_path(args.csv) as tmp:
             pd.DataFrame(rows).to_csv(tmp, index=False, float_format="%.5g")

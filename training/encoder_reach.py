@@ -115,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import pandas as pd
 
-        from training.run import RunFolder, atomic_path
+        from training.files import atomic_path
+        from training.run import RunFolder
 
         records = reach_episodes(args.run_dir, args.model, args.episodes, args.seed)
         task = RunFolder(args.run_dir).config.task

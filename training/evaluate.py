@@ -194,7 +194,8 @@ def evaluate(
     from diagrams.task import sample_target
     from models import variant
     from training.checkpoints import load_policy
-    from training.run import RunFolder, atomic_path
+    from training.files import atomic_path
+    from training.run import RunFolder
 
     run = RunFolder(run_dir)
     config = run.config

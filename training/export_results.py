@@ -22,7 +22,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from training.run import ABANDONED, CONFIG, RunFolder, atomic_path, write_text_atomic
+from training.files import atomic_path, write_text_atomic
+from training.run import ABANDONED, CONFIG, RunFolder
 
 
 def scalars(run: RunFolder) -> pd.DataFrame:

@@ -38,7 +38,8 @@ from training.checkpoints import (
 )
 from training.console import say
 from training.envs import make_vec_env
-from training.run import ABANDONED, RunFolder, write_text_atomic
+from training.files import read_record, write_text_atomic
+from training.run import ABANDONED, RunFolder
 
 
 def planned_steps(steps: int, rollout: int) -> int:
@@ -213,7 +214,7 @@ def _drop_rolled_back_episodes(run: RunFolder, checkpoint: Path, keep: Path) -> 
         if path == keep:  # this session's (its name may be the kept one's, if that is gone)
             continue
         if path.name == kept["file"]:
-            lines = path.read_text().splitlines(keepends=True)  # JSON line, header, rows
+            lines = read_record(path).splitlines(keepends=True)  # JSON line, header, rows
             write_text_atomic(path, "".join(lines[: 2 + kept["episodes"]]))
         elif number.isdigit() and int(number) > session:
             path.unlink()  # a later session, wholly rolled back

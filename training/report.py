@@ -38,7 +38,8 @@ from scipy import stats
 
 from diagrams.config import TaskConfig
 from training.config import TrainConfig
-from training.run import CONFIG, RunFolder, atomic_path, write_text_atomic
+from training.files import atomic_path, write_text_atomic
+from training.run import CONFIG, RunFolder
 from training.trial import TrialKey
 
 MODEL_ORDER = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")

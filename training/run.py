@@ -20,9 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import re
-import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -30,6 +28,7 @@ from pathlib import Path
 from filelock import FileLock, Timeout
 
 from training.config import TrainConfig
+from training.files import read_record, write_text_atomic
 
 CONFIG = "config.json"
 ABANDONED = "abandoned.json"
@@ -50,39 +49,6 @@ SUBFOLDERS = ("checkpoints", "monitor", "tb")
 
 class RunLocked(RuntimeError):
     """Another process is training in this run folder."""
-
-
-@contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` once written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # mkstemp creates the name exclusively: a planted symlink cannot redirect the write.
-    handle, name = tempfile.mkstemp(
-        prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent
-    )
-    os.close(handle)
-    tmp = Path(name)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide the file from everyone else
-    try:
-        yield tmp
-        with open(tmp, "rb") as written:
-            os.fsync(written.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def _umask() -> int:
-    """The process's umask (reading it means setting it: put it straight back)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    with atomic_path(path) as tmp:
-        tmp.write_text(text)
 
 
 class RunFolder:
@@ -174,11 +140,9 @@ class RunFolder:
         path = self.path / ABANDONED
         if not path.exists() and not path.is_symlink():
             return None
-        if path.is_symlink() or not path.is_file():
-            raise ValueError(f"{path} is not a plain file")
         try:
-            record = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as error:
+            record = json.loads(read_record(path))
+        except (OSError, json.JSONDecodeError) as error:
             raise ValueError(f"cannot read {path}: {error}") from error
         if not isinstance(record, dict):
             raise ValueError(f"{path}: expected a JSON object")
@@ -239,7 +203,7 @@ class RunFolder:
         """
         if not self.eval_log.exists():
             return []
-        text = self.eval_log.read_text()
+        text = read_record(self.eval_log)
         if not text.strip():
             return []
         rows = []

@@ -1,0 +1,76 @@
+"""Files as training writes and reads them: atomic writes, and bounded reads of records.
+
+A run folder may come from someone else: what is read back from it is a plain file (not a
+link, FIFO or device) of bounded size, so a hostile folder cannot hang a reader or exhaust its
+memory.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+# The most a text record (config.json, eval.csv, RNG states, abandoned.json) may weigh: far
+# above any real one (the RNG states of 20 envs are about 0.2 MB), far below a memory's worth.
+MAX_RECORD_BYTES = 64 * 2**20
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` once written."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # mkstemp creates the name exclusively: a planted symlink cannot redirect the write.
+    handle, name = tempfile.mkstemp(
+        prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent
+    )
+    os.close(handle)
+    tmp = Path(name)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide the file from everyone else
+    try:
+        yield tmp
+        with open(tmp, "rb") as written:
+            os.fsync(written.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    """The process's umask (reading it means setting it: put it straight back)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def check_plain_file(path: Path, limit: int) -> None:
+    """Raise a ValueError naming ``path`` unless it is a plain file (not a link, FIFO or
+    device) of at most ``limit`` bytes (a missing file is FileNotFoundError)."""
+    info = os.lstat(path)
+    if not stat.S_ISREG(info.st_mode):
+        raise ValueError(f"{path} is not a plain file (a link, FIFO or device): not read")
+    if info.st_size > limit:
+        raise ValueError(f"{path} has {info.st_size:,} B, more than it may ({limit:,} B)")
+
+
+def read_record(path: Path, limit: int = MAX_RECORD_BYTES) -> str:
+    """The text of ``path`` if it is a plain file of at most ``limit`` bytes; else a
+    ValueError that names it (a missing file is FileNotFoundError)."""
+    check_plain_file(path, limit)
+    with open(path, "rb") as f:
+        data = f.read(limit + 1)  # (it may have grown since)
+    if len(data) > limit:
+        raise ValueError(f"{path} has more than the {limit:,} bytes a record may")
+    try:
+        return data.decode()
+    except UnicodeDecodeError as error:
+        raise ValueError(f"{path} is not text: {error}") from error
