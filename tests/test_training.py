@@ -154,6 +154,28 @@ def test_sigterm_to_the_process_group_checkpoints(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_signal_during_an_evaluation_stops_it_within_seconds(tmp_path):
+    """Slurm's --signal sends SIGUSR1, then SIGKILL 30 s later: an untrained iiwa cnn-gn's
+    evaluation to the time limit takes longer than that."""
+    args = ["--env", "iiwa", "--model", "cnn-gn", "--preset", "paper", "--steps", "100000",
+            "--n-envs", "4", "--workers", "2", "--set", "n_steps=64", "--set", "batch_size=64",
+            "--set", "eval_episodes=8", "--out", str(tmp_path)]  # fmt: skip
+    process = train_process(*args)
+    for line in process.stdout:
+        if line.startswith("evaluating 8 episodes at step 0"):
+            break
+    time.sleep(1.0)
+    sent = time.monotonic()
+    process.send_signal(signal.SIGUSR1)
+    output, _ = process.communicate(timeout=120)
+    assert time.monotonic() - sent < 20, output
+    assert process.returncode == 128 + signal.SIGUSR1, output
+    assert "evaluation at step 0 stopped by the signal: not recorded" in output, output
+    run = RunFolder(cli_run_dir(tmp_path, *args))
+    assert run.eval_rows() == [] and run.checkpoint_path(0).exists()
+
+
+@pytest.mark.slow
 def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
     """``make train | tee log`` then Ctrl-C kills tee too: printing must not cost the checkpoint."""
     args = ["--env", "planar", "--model", "mlp", "--steps", "100000", "--out", str(tmp_path)]

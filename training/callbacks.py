@@ -27,10 +27,17 @@ class Evaluation(BaseCallback):
     """
 
     def __init__(
-        self, env: VecEnv, every: int, seed: int, run: RunFolder, report_every_s: float = 30.0
+        self,
+        env: VecEnv,
+        every: int,
+        seed: int,
+        run: RunFolder,
+        report_every_s: float = 30.0,
+        stop: StopOnSignal | None = None,
     ) -> None:
         super().__init__()
         self.env, self.every, self.seed, self.run = env, every, seed, run
+        self.stop = stop  # a signal there ends an evaluation at its next step, unrecorded
         self.report_every_s = report_every_s  # a line on the episodes done, so often
         self.rows: list[dict] = []
         self.best = -np.inf
@@ -69,10 +76,11 @@ class Evaluation(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.num_timesteps // self.every > self.done_at // self.every:
-            self.evaluate()
+            return self.evaluate() is not None
         return True
 
-    def evaluate(self) -> dict:
+    def evaluate(self) -> dict | None:
+        """One evaluation, recorded; None if a signal stopped it (nothing recorded)."""
         successes: list[bool] = []
         episodes = self.env.num_envs
         start = last_report = time.monotonic()
@@ -80,6 +88,8 @@ class Evaluation(BaseCallback):
 
         def record_success(local: dict, _globals: dict) -> None:
             nonlocal last_report
+            if self.stop is not None and self.stop.received is not None:
+                raise _Stopped
             if local["done"]:
                 successes.append(bool(local["info"].get("is_success", False)))
             now = time.monotonic()
@@ -89,14 +99,19 @@ class Evaluation(BaseCallback):
                 say(f"  evaluation: {done}, {now - start:.0f} s")
 
         self.env.seed(self.seed)
-        returns, lengths = evaluate_policy(
-            self.model,
-            self.env,
-            n_eval_episodes=self.env.num_envs,
-            deterministic=True,
-            return_episode_rewards=True,
-            callback=record_success,
-        )
+        try:
+            returns, lengths = evaluate_policy(
+                self.model,
+                self.env,
+                n_eval_episodes=self.env.num_envs,
+                deterministic=True,
+                return_episode_rewards=True,
+                callback=record_success,
+            )
+        except _Stopped:
+            say(f"evaluation at step {self.num_timesteps:,} stopped by the signal: not recorded")
+            self.stop.cut = True  # training stops here, as at a step
+            return None
         row = {
             "step": self.num_timesteps,
             "mean_return": float(np.mean(returns)),
@@ -114,6 +129,10 @@ class Evaluation(BaseCallback):
             self.best = row["mean_return"]
             save_model(self.model, self.run.best_model)
         return row
+
+
+class _Stopped(Exception):
+    """A signal came during an evaluation."""
 
 
 class Checkpoints(BaseCallback):
@@ -204,8 +223,14 @@ class AbandonFrozenEncoder(BaseCallback):
         return self.record is None
 
 
+# Ctrl-C, and what schedulers send before they kill: SIGTERM (Slurm, systemd, timeout), SIGHUP
+# (a closed terminal), SIGUSR1 (Slurm's --signal).
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGUSR1)
+
+
 class StopOnSignal(BaseCallback):
-    """SIGINT or SIGTERM stops training at the next step, so that the caller can checkpoint.
+    """A signal of ``SIGNALS`` stops training at the next step (or evaluation step), so that
+    the caller can checkpoint.
 
     The first signal says so at once; a second one ends the process at once (the last
     checkpoint is kept). ``rollout_start`` is the step count at the start of the current
@@ -246,7 +271,7 @@ class StopOnSignal(BaseCallback):
 
     def _on_training_start(self) -> None:
         self.rollout_start = self.num_timesteps
-        for signum in (signal.SIGINT, signal.SIGTERM):
+        for signum in SIGNALS:
             self._previous[signum] = signal.signal(signum, self._handle)
 
     def _on_step(self) -> bool:

@@ -117,7 +117,7 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             rollouts = f"whole rollouts of {config.rollout:,}"
             say(f"{config.steps:,} steps asked: {total:,} will run ({rollouts})")
         model.set_logger(configure(str(run.tensorboard), ["tensorboard"]))
-        evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run)
+        evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run, stop=stop)
         if model.num_timesteps >= total:  # trained: finished once evaluated and saved
             if not run.finished:
                 with torch_threads(1):  # as every evaluation (EncoderPPO.learn)
@@ -151,9 +151,10 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         if abandon.record is not None:  # (also if a signal came too: the verdict is written)
             status = "abandoned"
         if status == "finished":
-            if model.num_timesteps > evaluation.done_at:
-                evaluation.evaluate()
-            save_model(model, run.final_model)
+            if model.num_timesteps > evaluation.done_at and evaluation.evaluate() is None:
+                status = "interrupted"  # finished once evaluated: the resume does it
+            else:
+                save_model(model, run.final_model)
         last = evaluation.last or {}
         return {
             "run": str(run.path),
