@@ -185,7 +185,9 @@ def main(argv: list[str] | None = None) -> int:
         score = reference_score(config, args.episodes, args.seed, args.speed)
     except (ValueError, FileNotFoundError) as error:
         parser.error(str(error))
-    print(", ".join(f"{key} {value:.4g}" for key, value in asdict(score).items()))
+    values = {key: f"{value:.4g}" for key, value in asdict(score).items()}
+    values["success_rate"] = f"{score.success_rate:.0%}"
+    print(", ".join(f"{key} {value}" for key, value in values.items()))
     return 0
 
 

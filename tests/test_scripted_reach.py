@@ -61,7 +61,7 @@ def test_bad_speed_and_settings_are_named(capsys):
 
 def test_command_line_prints_the_score(capsys):
     assert main(["--env", "planar", "--episodes", "2", "--set", "control_period=0.05"]) == 0
-    assert "success_rate 1" in capsys.readouterr().out
+    assert "success_rate 100%" in capsys.readouterr().out
 
 
 def test_image_statistics_on_the_command_line(capsys):

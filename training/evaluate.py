@@ -288,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("run_dir", type=Path)
-    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=100, help="episodes to run")
     parser.add_argument(
         "--model", type=_model_choice, default="best",
         help="best, final, latest (checkpoint) or the step of a checkpoint, e.g. 450560",
@@ -302,7 +302,7 @@ def main(argv: list[str] | None = None) -> int:
         "--video", type=Path, nargs="?", const=Path("episodes.mp4"),
         help="colour and policy views of the first episodes, mp4 (bare: RUN_DIR/episodes.mp4)",
     )  # fmt: skip
-    parser.add_argument("--video-episodes", type=int, default=5)
+    parser.add_argument("--video-episodes", type=int, default=5, help="episodes in the video")
     parser.add_argument("--meshcat", action="store_true", help="play the episodes in Meshcat")
     parser.add_argument(
         "--target-from", type=Path, metavar="IMAGE_RUN",

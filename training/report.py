@@ -650,7 +650,8 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("run_dir", type=Path)
-    parser.add_argument("--out", type=Path, help="where to write (default: RUN_DIR)")
+    # "%(default).0s" prints nothing: it keeps the formatter from adding "(default: None)".
+    parser.add_argument("--out", type=Path, help="where to write (default: RUN_DIR)%(default).0s")
     parser.add_argument(
         "--window", type=int, default=100_000, help="final-performance window, in env steps"
     )
