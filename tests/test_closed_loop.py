@@ -169,6 +169,8 @@ def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_pat
 @pytest.mark.slow
 def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
     assert main([str(tmp_path / "missing")]) == 2
+    assert "missing does not exist" in capsys.readouterr().err
+    assert main([str(tmp_path)]) == 2
     assert "is not a run folder" in capsys.readouterr().err
     assert main([str(trained_run), "--model", "final", "--episodes", "1"]) == 0
     (trained_run / "final_model.zip").unlink()

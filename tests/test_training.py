@@ -827,6 +827,8 @@ def test_config_json_is_validated(tmp_path):
 
 def test_missing_and_corrupt_run_folders_are_clear_errors(tmp_path, capsys):
     assert main(["--resume", str(tmp_path / "nowhere")]) == 2
+    assert "nowhere does not exist" in capsys.readouterr().err
+    assert main(["--resume", str(tmp_path)]) == 2
     assert "is not a run folder" in capsys.readouterr().err
     (tmp_path / "broken").mkdir()
     (tmp_path / "broken" / "config.json").write_text("{not json")

@@ -56,6 +56,8 @@ class RunFolder:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        if not self.path.exists():
+            raise FileNotFoundError(f"{self.path} does not exist")
         if not (self.path / CONFIG).is_file():
             raise FileNotFoundError(f"{self.path} is not a run folder: it has no {CONFIG}")
         self.config = TrainConfig.from_json(self.path / CONFIG)

@@ -108,14 +108,15 @@ def resumed_run(args: argparse.Namespace):
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
-        from training.loop import train  # torch and SB3: after the arguments are checked
         from training.run import RunFolder, RunLocked
 
         if args.resume is not None:
             run = resumed_run(args)
         else:
-            config = config_from_args(args)
+            config = config_from_args(args)  # checked before torch loads: errors come at once
             run = RunFolder.create(config, args.out, args.name)
+        from training.loop import train  # torch and SB3
+
         summary = train(
             run, resume=args.resume is not None, steps=args.steps if args.resume else None
         )
