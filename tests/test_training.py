@@ -751,6 +751,7 @@ def test_bad_settings_name_the_key(capsys, item, message):
     ("args", "message"),
     [(["--model", "mlp", "--node-actions", "dedicated"], "the ablations apply to the graph models"),
      (["--model", "gn", "--set", "encoder.lr=-1"], "encoder.lr must be in (0, inf), got -1.0"),
+     (["--set", "learning_rate=1e30"], "ppo.learning_rate must be in (0, 1], got 1e+30"),
      (["--set", "gamma=2"], "ppo.gamma must be in (0, 1], got 2.0"),
      (["--set", "gae_lambda=nan"], "ppo.gae_lambda must be in [0, 1], got nan"),
      (["--set", "clip_range=-1"], "ppo.clip_range must be in (0, inf)"),

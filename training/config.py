@@ -60,8 +60,10 @@ class PPOConfig:
 
 
 # (setting, low, high) of PPO's numbers; "(" and ")" exclude the end (SB3 checks none of them).
+# A learning rate above 1 makes Adam's steps as large: the policy's weights blow up, and each
+# resume of their checkpoint would crash in its first forward pass (no guard catches it).
 PPO_RANGES = (
-    ("learning_rate", "(0", "inf)"), ("lr_offset", "[0", "1]"), ("clip_range", "(0", "inf)"),
+    ("learning_rate", "(0", "1]"), ("lr_offset", "[0", "1]"), ("clip_range", "(0", "inf)"),
     ("vf_coef", "[0", "inf)"), ("ent_coef", "[0", "inf)"), ("gamma", "(0", "1]"),
     ("gae_lambda", "[0", "1]"), ("max_grad_norm", "(0", "inf)"),
 )  # fmt: skip
@@ -97,7 +99,7 @@ class EncoderConfig:
     def __post_init__(self) -> None:
         check_fields(self)
         _at_least_one(self, "epochs", "batch_size", "abandon_steps")
-        _within(self, "lr", "(0", "inf)")
+        _within(self, "lr", "(0", "inf)")  # (an encoder that diverges abandons its run)
         objective(self.objective)
         if self.abandon_loss is not None and not 0 <= self.abandon_loss < math.inf:
             raise ValueError(
