@@ -22,7 +22,6 @@ if TYPE_CHECKING:
     from diagrams.closed_loop import Episode
 
 PROG = "python -m training.evaluate"
-MODEL_FILES = {"best": "best_model.zip", "final": "final_model.zip"}
 VIDEO_SIZE = 400  # px: each 100x100 view scaled up 4x, nearest neighbour
 
 
@@ -90,7 +89,7 @@ def model_path(run, which: str) -> Path:
                 f"{run.path} has no checkpoint at step {int(which):,} (checkpoints: {steps})"
             )
         return path
-    path = latest_checkpoint(run) if which == "latest" else run.path / MODEL_FILES[which]
+    path = latest_checkpoint(run) if which == "latest" else run.model_file(which)
     if path is None or not path.exists():
         raise FileNotFoundError(f"{run.path} has no {which} model")
     return path

@@ -31,7 +31,7 @@ from training.config import (
     parse_settings,
     train_config,
 )
-from training.run import ABANDONED, CONFIG, RunFolder
+from training.run import RunFolder, Status, trial_state
 
 ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")  # Table 1's columns
 IMAGE_MODELS = tuple(m for m in ALL_MODELS if VARIANTS[m].uses_images)
@@ -111,19 +111,6 @@ def trials(
     return configs
 
 
-def trial_state(run_dir: Path, steps: int | None = None) -> str:
-    """``new``, ``interrupted`` (resumable), ``abandoned`` (the restart rule) or ``finished``
-    (at ``steps``, if given)."""
-    if not (run_dir / CONFIG).exists():
-        return "new"
-    if (run_dir / ABANDONED).exists():
-        return "abandoned"
-    finished = (run_dir / "final_model.zip").exists()
-    if finished and steps is not None:
-        finished = TrainConfig.from_json(run_dir / CONFIG).steps >= steps
-    return "finished" if finished else "interrupted"
-
-
 def other_settings(run: TrainConfig, config: TrainConfig) -> bool:
     """Whether a run folder's trial is another experiment than ``config``'s: another
     ``TrainConfig.key`` (the settings of role ``trial``, and the seed)."""
@@ -136,7 +123,7 @@ def run_trial(config_json: str, run_dir: str) -> dict:
 
     config = TrainConfig.from_dict(json.loads(config_json))
     folder = Path(run_dir)
-    if trial_state(folder) == "new":
+    if trial_state(folder) == Status.NEW:
         return train(RunFolder.create(config, folder.parent, folder.name))
     run = RunFolder(folder)
     if other_settings(run.config, config):
@@ -180,7 +167,7 @@ def run_grid(
                 f"{abandoned[cell]} seeds abandoned by the restart rule, more than the "
                 f"{len(seeds[cell])} asked for: the encoder does not learn here"
             )
-            report(f"{cell} (cell)", {"status": "failed", "error": error, "cell": True})
+            report(f"{cell} (cell)", {"status": Status.FAILED, "error": error, "cell": True})
             return
         seed = next_seed[cell]
         next_seed[cell] += 1  # before submitting: an abandoned seed there is replaced at once
@@ -190,21 +177,22 @@ def run_grid(
         run_dir = out / config.name
         try:
             state = trial_state(run_dir, config.steps)
-            run = RunFolder(run_dir) if state in ("finished", "abandoned") else None
-            record = run.abandoned if state == "abandoned" else None
+            run = RunFolder(run_dir) if state in (Status.FINISHED, Status.ABANDONED) else None
+            record = run.abandoned if state == Status.ABANDONED else None
         except (ValueError, FileNotFoundError) as error:  # an unreadable run folder
-            report(config.name, {"status": "failed", "error": str(error)})
+            report(config.name, {"status": Status.FAILED, "error": str(error)})
             return
         if run is None:
             pending[remote.remote(config.to_json(), str(run_dir))] = config
         elif other_settings(run.config, config):
             error = f"{run_dir} was run with other settings; remove it or use another --out"
-            report(config.name, {"status": "failed", "error": error})
-        elif state == "finished":
+            report(config.name, {"status": Status.FAILED, "error": error})
+        elif state == Status.FINISHED:
             report(config.name, {"status": "skipped (finished)"})
         else:
             report(
-                config.name, {"status": "abandoned", "steps": record["step"], "abandoned": record}
+                config.name,
+                {"status": Status.ABANDONED, "steps": record["step"], "abandoned": record},
             )
             replace(config)
 
@@ -229,10 +217,10 @@ def run_grid(
             try:
                 result = ray.get(done[0])
             except Exception as error:  # a failed trial must not stop the others
-                result = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
+                result = {"status": Status.FAILED, "error": f"{type(error).__name__}: {error}"}
                 traceback.print_exception(error, file=sys.stderr)
             report(config.name, result)
-            if result.get("status") == "abandoned":
+            if result.get("status") == Status.ABANDONED:
                 replace(config)
     finally:
         ray.shutdown()
@@ -240,9 +228,9 @@ def run_grid(
 
 
 def _describe(result: dict) -> str:
-    if result.get("status") == "failed":
+    if result.get("status") == Status.FAILED:
         return f"FAILED {result['error']}"
-    if result.get("status") == "abandoned":
+    if result.get("status") == Status.ABANDONED:
         reason = result["abandoned"]["reason"]
         return f"abandoned at step {result['steps']:,}: {reason}"
     if result.get("eval_return") is None:
@@ -305,9 +293,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     results = run_grid(configs, args.out, args.cpus_per_trial, args.address)
-    failed = [n for n, r in results.items() if r.get("status") == "failed" and not r.get("cell")]
+    failed = [
+        n for n, r in results.items() if r.get("status") == Status.FAILED and not r.get("cell")
+    ]
     given_up = [n for n, r in results.items() if r.get("cell")]
-    dropped = [n for n, r in results.items() if r.get("status") == "abandoned"]
+    dropped = [n for n, r in results.items() if r.get("status") == Status.ABANDONED]
     trials_run = len(results) - len(given_up) - len(dropped)
     print(f"{trials_run - len(failed)} of {trials_run} trials done; results in {args.out}")
     if dropped:

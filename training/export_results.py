@@ -57,7 +57,7 @@ def export(run: RunFolder, out: Path, models: bool = False) -> None:
     ``out``; a symbolic link among them or on the way to ``out``'s files (either could point
     anywhere) is a ValueError, before anything is written."""
     names = [CONFIG, *(n for n in (run.eval_log.name, ABANDONED) if (run.path / n).exists())]
-    names += [f"monitor/{p.name}" for p in sorted((run.path / "monitor").glob("*.monitor.csv"))]
+    names += [str(p.relative_to(run.path)) for p in run.monitor_files()]
     zips = [p.name for p in (run.best_model, run.final_model) if models and p.exists()]
     for name in names + zips:
         if (run.path / name).is_symlink() or not (run.path / name).is_file():

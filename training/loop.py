@@ -39,7 +39,7 @@ from training.checkpoints import (
 from training.console import say
 from training.envs import make_vec_env
 from training.files import read_record, write_text_atomic
-from training.run import ABANDONED, RunFolder
+from training.run import ABANDONED, RunFolder, Status
 
 
 def planned_steps(steps: int, rollout: int) -> int:
@@ -123,7 +123,7 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
                 with torch_threads(1):  # as every evaluation (EncoderPPO.learn)
                     evaluation.catch_up(model)
                 save_model(model, run.final_model)
-            return {"run": str(run.path), "steps": model.num_timesteps, "status": "finished"}
+            return {"run": str(run.path), "steps": model.num_timesteps, "status": Status.FINISHED}
         abandon = AbandonFrozenEncoder(config.encoder, config.rollout, run)
         callbacks = [stop, abandon, evaluation, Checkpoints(config.checkpoint_every, run)]
         callbacks += [Progress(total, evaluation), *extra]
@@ -147,12 +147,12 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         if not model.encoder_diverged:  # NaN weights are never checkpointed
             save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
         elapsed = time.monotonic() - start
-        status = "interrupted" if stop.cut else "stopped" if cut else "finished"
+        status = Status.INTERRUPTED if stop.cut else Status.STOPPED if cut else Status.FINISHED
         if abandon.record is not None:  # (also if a signal came too: the verdict is written)
-            status = "abandoned"
-        if status == "finished":
+            status = Status.ABANDONED
+        if status == Status.FINISHED:
             if model.num_timesteps > evaluation.done_at and evaluation.evaluate() is None:
-                status = "interrupted"  # finished once evaluated: the resume does it
+                status = Status.INTERRUPTED  # finished once evaluated: the resume does it
             else:
                 save_model(model, run.final_model)
         last = evaluation.last or {}
@@ -185,7 +185,7 @@ def _roll_back(run: RunFolder, checkpoint: Path | None, step: int, keep: Path) -
     if len(kept_rows) < len(rows):
         run.write_eval_rows(kept_rows)
     if checkpoint is None:
-        for path in (run.path / "monitor").glob("*.monitor.csv"):
+        for path in run.monitor_files():
             if path != keep:
                 path.unlink()
     else:
@@ -210,7 +210,7 @@ def _drop_rolled_back_episodes(run: RunFolder, checkpoint: Path, keep: Path) -> 
     if not kept:
         return
     session = int(kept["file"].split(".")[0])
-    for path in sorted((run.path / "monitor").glob("*.monitor.csv")):
+    for path in run.monitor_files():
         number = path.name.split(".")[0]
         if path == keep:  # this session's (its name may be the kept one's, if that is gone)
             continue

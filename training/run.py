@@ -23,6 +23,7 @@ import json
 import re
 from collections.abc import Iterator
 from contextlib import contextmanager
+from enum import StrEnum
 from pathlib import Path
 
 from filelock import FileLock, Timeout
@@ -45,6 +46,29 @@ _STEP = re.compile(r"^step_(\d+)\.zip$")
 # The subfolders a run writes into: never through a symbolic link (a shared folder's link
 # could point anywhere).
 SUBFOLDERS = ("checkpoints", "monitor", "tb")
+
+
+class Status(StrEnum):
+    """A trial's state on disk (``trial_state``), or how a training session ended."""
+
+    NEW = "new"
+    INTERRUPTED = "interrupted"  # by a signal: resumable from its checkpoint
+    STOPPED = "stopped"  # by a callback: resumable
+    ABANDONED = "abandoned"  # by the restart rule: never resumed
+    FINISHED = "finished"
+    FAILED = "failed"  # an error (a grid reports it and goes on)
+
+
+def trial_state(run_dir: Path, steps: int | None = None) -> Status:
+    """NEW, INTERRUPTED (resumable), ABANDONED (the restart rule) or FINISHED (at ``steps``,
+    if given) of the run folder ``run_dir``."""
+    if not (run_dir / CONFIG).exists():
+        return Status.NEW
+    run = RunFolder(run_dir)
+    if (run.path / ABANDONED).exists():
+        return Status.ABANDONED
+    finished = run.finished and (steps is None or run.config.steps >= steps)
+    return Status.FINISHED if finished else Status.INTERRUPTED
 
 
 class RunLocked(RuntimeError):
@@ -124,6 +148,13 @@ class RunFolder:
     def tensorboard(self) -> Path:
         return self.path / "tb"
 
+    def model_file(self, which: str) -> Path:
+        """The model zip ``which`` ("best" or "final") names."""
+        files = {"best": self.best_model, "final": self.final_model}
+        if which not in files:
+            raise ValueError(f"unknown model {which!r}; valid: {', '.join(files)}")
+        return files[which]
+
     @property
     def best_model(self) -> Path:
         return self.path / "best_model.zip"
@@ -159,11 +190,15 @@ class RunFolder:
         text = json.dumps(record, indent=2, allow_nan=False)
         write_text_atomic(self.path / ABANDONED, text + "\n")
 
+    def monitor_files(self) -> list[Path]:
+        """The monitor CSVs, one per training process (start or resume), in name order."""
+        return sorted((self.path / "monitor").glob("*.monitor.csv"))
+
     def monitor_file(self) -> Path:
         """The monitor CSV of a new session: numbered after the highest one there."""
         numbers = [
             int(p.name.split(".")[0])
-            for p in (self.path / "monitor").glob("*.monitor.csv")
+            for p in self.monitor_files()
             if p.name.split(".")[0].isdigit()
         ]
         path = self.path / "monitor" / f"{max(numbers, default=-1) + 1}.monitor.csv"

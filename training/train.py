@@ -27,6 +27,7 @@ from training.config import (
     train_config,
 )
 from training.console import say
+from training.run import RunFolder, RunLocked, Status
 
 PROG = "python -m training.train"
 # How to continue a run, as the user started it (``make train`` sets this to itself).
@@ -89,8 +90,6 @@ def config_from_args(args: argparse.Namespace):
 
 def resumed_run(args: argparse.Namespace):
     """The run folder to continue; only ``--steps`` may change, to train on to a new total."""
-    from training.run import RunFolder
-
     defaults = parser()
     given = [
         f"--{name.replace('_', '-')}"
@@ -108,8 +107,6 @@ def resumed_run(args: argparse.Namespace):
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
-        from training.run import RunFolder, RunLocked
-
         if args.resume is not None:
             run = resumed_run(args)
         else:
@@ -127,14 +124,14 @@ def main(argv: list[str] | None = None) -> int:
         say(f"error: {error}", sys.stderr)
         return 2
     hint = RESUME_HINT.format(run=summary["run"])
-    if summary["status"] == "interrupted":
+    if summary["status"] == Status.INTERRUPTED:
         name = signal.Signals(summary["signal"]).name
         say(
             f"{name}: checkpoint at step {summary['steps']:,} in {summary['run']} (the unfinished "
             f"rollout was dropped: it trained nothing); continue: {hint}"
         )
         return 128 + summary["signal"]
-    if summary["status"] == "abandoned":
+    if summary["status"] == Status.ABANDONED:
         say(
             f"abandoned: {summary['run']} at step {summary['steps']:,}: "
             f"{summary['abandoned']['reason']}. Start another seed (--seed "
