@@ -37,21 +37,13 @@ import pandas as pd
 from scipy import stats
 
 from diagrams.config import TaskConfig
+from training import paper
 from training.config import TrainConfig
 from training.files import atomic_path, write_text_atomic
 from training.run import CONFIG, RunFolder
 from training.trial import TrialKey
 
 MODEL_ORDER = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
-# The paper's Table 1: mean over 5 runs +- the within-run std over the last 100k steps.
-PAPER_TABLE1 = {
-    ("planar", "cnn-gn"): (250, 22.7), ("planar", "cnn-mlp"): (251, 21.1),
-    ("planar", "cnn-mlp-img"): (175, 42.1), ("planar", "gn"): (262, 13.4),
-    ("planar", "mlp"): (272, 9.3), ("iiwa", "cnn-gn"): (-94, 22.9),
-    ("iiwa", "cnn-mlp"): (-102, 26.3), ("iiwa", "cnn-mlp-img"): (-408, 52.2),
-    ("iiwa", "gn"): (-61, 15.9), ("iiwa", "mlp"): (-63, 14.3),
-}  # fmt: skip
-PAPER_BUDGET = 1_000_000  # env steps a trial of the paper's trains
 ALPHA = 0.05  # significance level of the findings' tests and intervals
 MIN_SEEDS = 3  # fewer seeds than this make a verdict inconclusive
 
@@ -381,10 +373,10 @@ def paper_comparison(summary: pd.DataFrame) -> str:
     for task in tasks:
         cells = []
         for model in MODEL_ORDER:
-            paper = "{:.0f} +- {:.1f}".format(*PAPER_TABLE1[(task, model)])
+            theirs = "{:.0f} +- {:.1f}".format(*paper.TABLE1[(task, model)])
             row = summary[(summary.task == task) & (summary.model == model)]
             ours = "pending" if row.empty else _cell(row.iloc[0])
-            cells.append(f"{ours} (paper {paper})")
+            cells.append(f"{ours} (paper {theirs})")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -398,7 +390,7 @@ def _cell(row) -> str:
 
 def _short_budget(budget: int) -> str:
     """A mark for trials of a shorter budget than the paper's 1M steps."""
-    return f" (budget {budget:,}, not the paper's 1M)" if budget < PAPER_BUDGET else ""
+    return f" (budget {budget:,}, not the paper's 1M)" if budget < paper.BUDGET else ""
 
 
 def _finals(runs: list[Run], env: str, label: str, window: int) -> np.ndarray:
@@ -442,7 +434,7 @@ def _compare(a: np.ndarray, b: np.ndarray, claim: str) -> tuple[str, str]:
 
 
 def findings(runs: list[Run], window: int) -> pd.DataFrame:
-    """Each claim of the paper's Section V (and its Table 1 cells) with our numbers and a
+    """Each claim of the paper's Section IV (and its Table 1 cells) with our numbers and a
     verdict: reproduced, not reproduced (a band's test on one seed adds "(1 seed)"; a Table 1
     cell's says whether ours is higher or lower), inconclusive or pending."""
     rows = []
@@ -453,41 +445,37 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
     def describe(values: np.ndarray) -> str:
         return f"{values.mean():.1f} ({_seeds(len(values))})" if len(values) else "-"
 
-    for (task, model), (mean, _) in PAPER_TABLE1.items():
+    for (task, model), (mean, _) in paper.TABLE1.items():
         ours = _finals(runs, task, model, window)
         low, high = t_interval(ours)
         test = "-" if np.isnan(low) else f"95 % t-interval [{low:.1f}, {high:.1f}]"
         budgets = [r.budget for r in runs if r.env == task and r.label == model and r.finished]
-        verdict = against_paper(ours, mean) + _short_budget(min(budgets, default=PAPER_BUDGET))
+        verdict = against_paper(ours, mean) + _short_budget(min(budgets, default=paper.BUDGET))
         add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
-    pairs = [
-        ("2D: CNN-GN matches GN", "planar", "cnn-gn", "gn", "same"),
-        ("2D: no significant CNN-GN vs CNN-MLP difference", "planar", "cnn-gn", "cnn-mlp", "same"),
-        ("2D: CNN-MLP-IMG worse than CNN-GN", "planar", "cnn-mlp-img", "cnn-gn", "less"),
-        ("3D: CNN-MLP-IMG fails (worse than CNN-GN)", "iiwa", "cnn-mlp-img", "cnn-gn", "less"),
-        ("3D: CNN-GN and CNN-MLP at parity after 1M", "iiwa", "cnn-gn", "cnn-mlp", "same"),
-        ("input models help (2D CNN-GN)", "planar", "cnn-gn (no input models)", "cnn-gn", "less"),
-        ("shared node-level heads worse (3D GN)", "iiwa", "gn (shared node actions)", "gn", "less"),
-    ]
-    for claim, task, a, b, kind in pairs:
+    for claim, task, a, b, kind in paper.COMPARISONS:
         x, y = _finals(runs, task, a, window), _finals(runs, task, b, window)
         add(claim, f"{a} {describe(x)} vs {b} {describe(y)}", *_compare(x, y, kind))
-    x, y = _early(runs, "iiwa", "cnn-gn", 325_000), _early(runs, "iiwa", "cnn-mlp", 325_000)
+    until = paper.EARLY_UNTIL
+    x, y = _early(runs, "iiwa", "cnn-gn", until), _early(runs, "iiwa", "cnn-mlp", until)
     add(
-        "3D: CNN-GN learns faster than CNN-MLP until ~325k steps (mean return up to 325k)",
+        f"3D: CNN-GN learns faster than CNN-MLP until ~{until // 1000}k steps "
+        f"(mean return up to {until // 1000}k)",
         f"cnn-gn {describe(x)} vs cnn-mlp {describe(y)}",
         *_compare(x, y, "greater"),
     )
+    target, within, (low, high) = paper.NEAR_OPTIMAL
     for model in ("gn", "mlp"):
         group = [
             r
             for r in runs
-            if r.env == "iiwa" and r.label == model and r.curve["step"].max() >= 500_000
+            if r.env == "iiwa" and r.label == model and r.curve["step"].max() >= high
         ]
-        at = np.array([_mean_between(r.curve, 400_000, 500_000) for r in group])
-        verdict = _band_verdict(at, abs(at.mean() + 60) <= 15 if len(at) else False)
-        add(f"3D: {model.upper()} near -60 after 400-500k steps", describe(at),
-            "mean at 400k-500k within 15 of -60 (about the paper's +- of GN, 15.9)",
+        at = np.array([_mean_between(r.curve, low, high) for r in group])
+        verdict = _band_verdict(at, abs(at.mean() - target) <= within if len(at) else False)
+        add(f"3D: {model.upper()} near {target} after {low // 1000}-{high // 1000}k steps",
+            describe(at),
+            f"mean at {low // 1000}k-{high // 1000}k within {within} of {target} (about the "
+            "paper's +- of GN, 15.9)",
             verdict)  # fmt: skip
     success = np.array(
         [
@@ -496,9 +484,11 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
             if r.env == "iiwa" and r.label == "cnn-gn" and r.finished
         ]
     )
-    verdict = _band_verdict(success, 0.75 <= success.mean() <= 0.95 if len(success) else False)
+    low, high = paper.SUCCESS_BAND
+    verdict = _band_verdict(success, low <= success.mean() <= high if len(success) else False)
     ours = f"{success.mean():.0%} ({_seeds(len(success))})" if len(success) else "-"
-    add("3D: CNN-GN reaches the target in ~85 % of episodes", ours, "within 75-95 %", verdict)
+    add("3D: CNN-GN reaches the target in ~85 % of episodes", ours,
+        f"within {100 * low:.0f}-{100 * high:.0f} %", verdict)  # fmt: skip
     return pd.DataFrame(rows)
 
 
