@@ -154,7 +154,8 @@ def run_grid(
 
     def report(name: str, result: dict) -> None:
         results[name] = result
-        print(f"{name}: {_describe(result)}", flush=True)
+        trials = len(configs) + sum(abandoned.values())  # a replacement seed is one more
+        print(f"[{len(results)} of {trials}] {name}: {_describe(result)}", flush=True)
 
     def replace(config: TrainConfig) -> None:
         cell = config.cell
@@ -196,6 +197,8 @@ def run_grid(
             )
             replace(config)
 
+    if not sys.stdout.isatty():  # Ray's driver colours its workers' lines unless told not to
+        os.environ.setdefault("RAY_COLOR_PREFIX", "0")
     if address:
         ray.init(address=address)
     else:
