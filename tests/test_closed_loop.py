@@ -95,8 +95,7 @@ def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
     per_episode = [error[episode == i].mean() for i in (0, 1)]
     assert summary["encoder_error_m"] == pytest.approx(np.mean(per_episode))
     by_target = summary["per_target"]
-    assert [row["episodes"] for row in by_target] == [1, 1]
-    assert by_target[0]["radius_to"] <= by_target[1]["radius_from"]
+    assert [row["episodes"] for row in by_target] == [2]  # no ring of one episode
     radius = [np.linalg.norm(np.array(rows["target"])[episode == i][0, :2]) for i in (0, 1)]
     nearest = int(np.argmin(radius))
     assert by_target[0]["encoder_error_m"] == pytest.approx(per_episode[nearest])
@@ -225,3 +224,21 @@ def test_the_scripted_reach_aimed_by_an_encoder(trained_run, state_run, tmp_path
     assert "aimed at the true target: success 100%" in out and "| ring_m" in out
     assert reach_main([str(state_run), "--episodes", "1"]) == 2
     assert "has no encoder" in capsys.readouterr().err
+
+
+def test_rings_of_target_distance_hold_two_episodes_or_more():
+    """With few episodes the rings are fewer, not of one episode each ("0.78-0.78 m")."""
+    from diagrams.closed_loop import Episode
+    from training.evaluate import per_target
+
+    def episode(radius: float, success: bool) -> Episode:
+        one = np.zeros((1, 1))
+        target = np.array([[radius, 0.0, 0.0]])
+        return Episode(one[0], one, one, target, target, one, np.ones(1), one[0], None, success)
+
+    radii = [0.9, 0.3, 0.5, 0.7, 0.4]
+    rows = per_target([episode(r, r < 0.6) for r in radii], target_scale=1.0)
+    assert [row["episodes"] for row in rows] == [3, 2]
+    assert (rows[0]["radius_from"], rows[0]["radius_to"], rows[1]["radius_from"]) == (0.3, 0.5, 0.7)
+    assert [row["success_rate"] for row in rows] == [1.0, 0.0]
+    assert len(per_target([episode(r, True) for r in radii * 2], 1.0)) == 4

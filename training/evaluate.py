@@ -145,10 +145,12 @@ def encoder_error(episode: Episode, target_scale: float) -> float:
 
 def per_target(episodes: list[Episode], target_scale: float, bins: int = 4) -> list[dict]:
     """Success, return and (for image models) the encoder's error by the target's distance from
-    the base: ``bins`` groups of episodes of about equal size, nearest first."""
+    the base: up to ``bins`` groups of episodes of about equal size, at least two each, nearest
+    first."""
     radius = np.array([np.linalg.norm(e.target[0, :2]) for e in episodes])
     rows = []
-    for group in np.array_split(np.argsort(radius, kind="stable"), min(bins, len(episodes))):
+    groups = max(min(bins, len(episodes) // 2), 1)
+    for group in np.array_split(np.argsort(radius, kind="stable"), groups):
         chosen = [episodes[i] for i in group]
         row = {
             "radius_from": float(radius[group].min()),
