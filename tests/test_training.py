@@ -765,6 +765,20 @@ def test_impossible_settings_are_refused_before_anything_is_written(
     assert not any(tmp_path.iterdir())
 
 
+def test_a_batch_that_does_not_divide_the_rollout_is_one_line(tmp_path, capsys):
+    import warnings
+
+    args = ["--model", "mlp", "--steps", "192", "--n-envs", "3", "--workers", "0",
+            "--set", "n_steps=64", "--set", "batch_size=50", "--set", "eval_every=192",
+            "--set", "eval_episodes=1", "--out", str(tmp_path)]  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(args) == 0
+    note = "minibatches of 50 do not divide the rollout of 192: each epoch ends with one of 42"
+    assert note in capsys.readouterr().out
+    assert not [w for w in caught if "mini-batch size" in str(w.message)]
+
+
 def test_settings_parse_to_their_types():
     from training.config import parse_settings
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -14,6 +15,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from models import EncoderTrainer, ImageFeatureRolloutBuffer, ReachPolicy
 from training.config import EncoderConfig, PPOConfig, TrainConfig
+from training.console import say
 
 
 @dataclass(frozen=True)
@@ -153,13 +155,23 @@ def ppo_kwargs(ppo: PPOConfig) -> dict[str, Any]:
 def build_model(config: TrainConfig, env: VecEnv) -> EncoderPPO:
     """A new EncoderPPO for ``config`` on ``env``: PPO's settings passed by their own names."""
     graph = env.get_attr("kinematic_graph", [0])[0]
-    return EncoderPPO(
-        ReachPolicy,
-        env,
-        **ppo_kwargs(config.ppo),
-        policy_kwargs=config.policy_kwargs(graph),
-        encoder=config.encoder,
-        update_threads=config.update_threads,
-        seed=config.seed,
-        device=config.device,
-    )
+    batch, rollout = config.ppo.batch_size, env.num_envs * config.ppo.n_steps
+    with warnings.catch_warnings():
+        # SB3 says so in four lines of its own; one is enough.
+        warnings.filterwarnings("ignore", message="You have specified a mini-batch size")
+        model = EncoderPPO(
+            ReachPolicy,
+            env,
+            **ppo_kwargs(config.ppo),
+            policy_kwargs=config.policy_kwargs(graph),
+            encoder=config.encoder,
+            update_threads=config.update_threads,
+            seed=config.seed,
+            device=config.device,
+        )
+    if rollout % batch:
+        say(
+            f"note: minibatches of {batch} do not divide the rollout of {rollout}: each epoch "
+            f"ends with one of {rollout % batch} (a batch_size dividing {rollout} avoids it)"
+        )
+    return model
