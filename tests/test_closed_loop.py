@@ -97,9 +97,11 @@ def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
     by_target = summary["per_target"]
     assert [row["episodes"] for row in by_target] == [2]  # no ring of one episode
     radius = [np.linalg.norm(np.array(rows["target"])[episode == i][0, :2]) for i in (0, 1)]
-    nearest = int(np.argmin(radius))
-    assert by_target[0]["encoder_error_m"] == pytest.approx(per_episode[nearest])
-    assert by_target[0]["mean_return"] == pytest.approx(returns[nearest])
+    assert (by_target[0]["radius_from"], by_target[0]["radius_to"]) == pytest.approx(
+        (min(radius), max(radius))
+    )
+    assert by_target[0]["encoder_error_m"] == pytest.approx(np.mean(per_episode))
+    assert by_target[0]["mean_return"] == pytest.approx(np.mean(returns))
     assert video.stat().st_size > 1000
     import imageio.v3 as iio
 
