@@ -51,9 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--python", default=sys.executable, help="the other checkout's Python")
     args = parser.parse_args(argv)
     here = Path(__file__).resolve().parents[1]
-    print(
-        "| model | values in the policy's state dict | tensors that differ | largest difference |"
-    )
+    print("| model | state-dict values | tensors that differ | largest difference |")
     print("|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for model in MODELS:
