@@ -90,7 +90,7 @@ class TaskConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
-        if self.name in ("", ".", "..") or "/" in self.name or not self.name.isprintable():
+        if not is_plain_name(self.name):
             raise ValueError(
                 f"task name {self.name!r} must be one plain name (no '/', '..' or control "
                 "characters): it names run folders"
@@ -135,6 +135,12 @@ class TaskConfig:
     def from_dict(cls, data: dict, where: str = "task") -> TaskConfig:
         """The inverse of ``to_dict`` (lists for tuples), with errors that name ``where``."""
         return from_dict(cls, data, where)
+
+
+def is_plain_name(name: str) -> bool:
+    """Whether ``name`` is one plain file or folder name: not empty, ``.`` or ``..``, no ``/``
+    or control characters (a task's name becomes part of its run folders' names)."""
+    return name not in ("", ".", "..") and "/" not in name and name.isprintable()
 
 
 def from_dict(cls: type, data: Any, where: str) -> Any:

@@ -78,8 +78,9 @@ class ObservationSpec:
 
         Drake owns the memory behind port values: everything returned here is a copy.
         """
+        shapes = self.shapes
         observation = {
-            name: np.array(values[name], np.float32).reshape(self.shapes[name]) for name in OBSERVED
+            name: np.array(values[name], np.float32).reshape(shapes[name]) for name in OBSERVED
         }
         if self.image_shape is not None:
             observation[IMAGE] = np.moveaxis(values[IMAGE].data, -1, 0).copy()  # (1, H, W)

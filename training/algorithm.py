@@ -155,7 +155,7 @@ def ppo_kwargs(ppo: PPOConfig) -> dict[str, Any]:
 def build_model(config: TrainConfig, env: VecEnv) -> EncoderPPO:
     """A new EncoderPPO for ``config`` on ``env``: PPO's settings passed by their own names."""
     graph = env.get_attr("kinematic_graph", [0])[0]
-    batch, rollout = config.ppo.batch_size, env.num_envs * config.ppo.n_steps
+    batch, rollout = config.ppo.batch_size, config.rollout
     with warnings.catch_warnings():
         # SB3 says so in four lines of its own; one is enough.
         warnings.filterwarnings("ignore", message="You have specified a mini-batch size")

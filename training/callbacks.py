@@ -52,8 +52,7 @@ class Evaluation(BaseCallback):
         return self.rows[-1]["step"] if self.rows else -1
 
     def _on_training_start(self) -> None:
-        self.rows = self.run.eval_rows()  # a resume has dropped those past its checkpoint
-        self.best = self._best_model_return()
+        self._read_log()
         if self.num_timesteps > self.done_at and self.num_timesteps % self.every == 0:
             self.evaluate()
 
@@ -62,10 +61,14 @@ class Evaluation(BaseCallback):
         (a run stopped during its final evaluation is not finished without it)."""
         self.init_callback(model)
         self.num_timesteps = model.num_timesteps  # (SB3 sets it at each step of learn)
-        self.rows = self.run.eval_rows()
-        self.best = self._best_model_return()
+        self._read_log()
         if self.num_timesteps > self.done_at:
             self.evaluate()
+
+    def _read_log(self) -> None:
+        """The rows so far (a resume has dropped those past its checkpoint), and the best."""
+        self.rows = self.run.eval_rows()
+        self.best = self._best_model_return()
 
     def _best_model_return(self) -> float:
         """The evaluated return of best_model.zip's weights; -inf without one."""

@@ -64,13 +64,12 @@ class EncodedTarget:
         }
         return self.policy(seen)
 
+    @property
+    def estimates_target(self) -> bool:
+        return self.encoder.estimates_target
+
     def predict_target(self, observation: dict) -> np.ndarray:
         return self.encoder.predict_target(observation)
-
-
-def _estimates_target(policy: DeterministicPolicy | EncodedTarget) -> bool:
-    encoder = policy.encoder if isinstance(policy, EncodedTarget) else policy
-    return encoder.estimates_target
 
 
 def _is_step(text: str) -> bool:
@@ -228,7 +227,7 @@ def evaluate(
         )  # fmt: skip
         print(f"target from the encoder of {encoder_path} (step {encoder_step:,})", flush=True)
         policy = EncodedTarget(policy, DeterministicPolicy(encoder))
-        if not policy.encoder.estimates_target:
+        if not policy.estimates_target:
             raise ValueError(f"{target_from}'s encoder does not predict the target")
     sees = images or target_from is not None
     visualizer = None
@@ -240,7 +239,7 @@ def evaluate(
         task,
         policy,
         camera=sees,
-        predict_target=policy.predict_target if sees and _estimates_target(policy) else None,
+        predict_target=policy.predict_target if sees and policy.estimates_target else None,
         record_frames=video is not None,
         meshcat=visualizer,
     )

@@ -62,8 +62,7 @@ def export(run: RunFolder, out: Path, models: bool = False) -> None:
     for name in names + zips:
         if (run.path / name).is_symlink() or not (run.path / name).is_file():
             raise ValueError(f"{run.path / name} is not a plain file: not exported")
-    for name in [*names, *zips, "scalars.csv"]:
-        _check_destination(out, name)
+    _check_destination(out, [*names, *zips, "scalars.csv"])
     for name in names:
         with atomic_path(out / name) as tmp:
             shutil.copyfile(run.path / name, tmp)
@@ -75,15 +74,14 @@ def export(run: RunFolder, out: Path, models: bool = False) -> None:
             save_policy_only(run.path / name, out / name)
 
 
-def _check_destination(out: Path, name: str) -> None:
-    """Raise a ValueError if ``out / name`` or a folder on the way from ``out`` is a link."""
-    path = out
-    for part in Path(name).parts:
-        path = path / part
-        if path.is_symlink():
-            raise ValueError(f"{path} is a symbolic link: refusing to write through it")
-    if out.is_symlink():
-        raise ValueError(f"{out} is a symbolic link: refusing to write through it")
+def _check_destination(out: Path, names: list[str]) -> None:
+    """Raise a ValueError if ``out``, a file ``out / name`` or a folder on the way is a link."""
+    for name in names:
+        path = out
+        for part in ("", *Path(name).parts):
+            path = path / part
+            if path.is_symlink():
+                raise ValueError(f"{path} is a symbolic link: refusing to write through it")
 
 
 def main(argv: list[str] | None = None) -> int:

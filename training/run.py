@@ -28,6 +28,7 @@ from pathlib import Path
 
 from filelock import FileLock, Timeout
 
+from diagrams.config import is_plain_name
 from training.config import TrainConfig
 from training.files import read_record, write_text_atomic
 
@@ -91,7 +92,7 @@ class RunFolder:
         """A new run folder ``out / name`` (default: the trial's name), which must be one
         folder name: a run folder stays under ``out``."""
         name = name or config.name
-        if name in ("", ".", "..") or Path(name).name != name or not name.isprintable():
+        if not is_plain_name(name):
             raise ValueError(
                 f"run folder name {name!r} is not one plain folder name (no '/', '..' or "
                 "control characters; a task file's name becomes part of it)"
