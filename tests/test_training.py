@@ -936,3 +936,17 @@ def test_a_config_json_of_before_the_sub_configs_still_reads():
     encoder = TrainConfig.from_json(nested).encoder
     assert not encoder.fit_before_ppo
     assert encoder == dataclasses.replace(train_config("table1").encoder, fit_before_ppo=False)
+
+
+@pytest.mark.slow
+def test_a_resume_through_a_relative_path_keeps_its_own_monitor_csv(tmp_path, monkeypatch):
+    """Regression: SB3's monitor writer holds the absolute path of its CSV, so a run folder
+    named relatively (``--out ../runs``) took the resumed session's own CSV for a later,
+    rolled-back one and deleted it while writing it: its episodes were lost."""
+    run = trained_run(tmp_path, steps=512, checkpoint_every=256)
+    monkeypatch.chdir(tmp_path)
+    relative = RunFolder(run.path.relative_to(tmp_path))
+    train(relative, resume=True, steps=2048)  # 512 steps an env: each ends an episode (300)
+    monitors = sorted((run.path / "monitor").glob("*.monitor.csv"))
+    assert [m.name for m in monitors] == ["0.monitor.csv", "1.monitor.csv"]
+    assert len(pd.read_csv(monitors[1], skiprows=1)) >= 4

@@ -92,10 +92,9 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         f"seed {config.seed}, {config.n_envs} envs"
     )
     checkpoint = latest_checkpoint(run, config.n_envs) if resume else None
+    monitor = run.monitor_file()  # kept as named: SB3's writer holds the real path instead
     env = VecMonitor(
-        make_vec_env(config, config.n_envs),
-        filename=str(run.monitor_file()),
-        info_keywords=("is_success",),
+        make_vec_env(config, config.n_envs), filename=str(monitor), info_keywords=("is_success",)
     )
     eval_env = None
     stop = StopOnSignal()
@@ -107,9 +106,7 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         else:
             model = build_model(config, env)
         if resume:  # from the checkpoint, or from step 0 if there is none
-            _roll_back(
-                run, checkpoint, model.num_timesteps, Path(env.results_writer.file_handler.name)
-            )
+            _roll_back(run, checkpoint, model.num_timesteps, monitor)
         total = planned_steps(config.steps, config.rollout)
         if checkpoint is not None:
             say(f"resuming from step {model.num_timesteps:,} of {total:,} ({checkpoint.name})")
