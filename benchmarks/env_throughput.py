@@ -18,21 +18,25 @@ import gymnasium as gym
 import diagrams
 
 
+def run(env: gym.Env, steps: int, render: bool) -> None:
+    """``steps`` random steps, rendering each if asked, a new episode whenever one ends."""
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if render:
+            env.render()
+        if terminated or truncated:
+            env.reset()
+
+
 def steps_per_second(env: gym.Env, steps: int, render: bool = False, repeats: int = 3) -> float:
     """The best of ``repeats`` timed runs (this VM's timings vary by up to 30 % run to run)."""
     env.reset(seed=0)
     env.action_space.seed(0)
-    for _ in range(50):  # warm-up
-        env.step(env.action_space.sample())
+    run(env, 50, render)  # warm-up
     best = 0.0
     for _ in range(repeats):
         start = time.perf_counter()
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
-            if render:
-                env.render()
-            if terminated or truncated:
-                env.reset()
+        run(env, steps, render)
         best = max(best, steps / (time.perf_counter() - start))
     return best
 
