@@ -20,9 +20,9 @@ from pathlib import Path
 import torch._dynamo  # noqa: F401
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from training.algorithm import EncoderPPO, build_model
-from training.config import train_config
-from training.envs import make_vec_env
+from training.learning.algorithm import EncoderPPO, build_model
+from training.learning.envs import make_vec_env
+from training.settings.config import train_config
 
 
 class TimedEnv(VecEnvWrapper):

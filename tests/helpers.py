@@ -7,9 +7,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from training.config import TrainConfig, train_config
-from training.loop import train
-from training.run import RunFolder
+from training.learning.loop import train
+from training.runs.folder import RunFolder
+from training.settings.config import TrainConfig, train_config
 
 ROOT = Path(__file__).resolve().parents[1]
 # The tiny settings on the command line: 4 envs x 64 steps a rollout, the paper's PPO (4 epochs:

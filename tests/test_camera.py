@@ -61,7 +61,7 @@ def test_the_encoder_normalises_with_the_tasks_camera_settings(task):
 
     from diagrams.env import ReachEnv
     from models import ReachPolicy
-    from training.config import train_config
+    from training.settings.config import train_config
 
     config = train_config("table1", env=task, model="cnn-gn")
     env = ReachEnv(config=config.task)

@@ -10,7 +10,7 @@ from diagrams.observations import OBSERVED
 from diagrams.policy_system import PolicySystem
 from tests.helpers import trained_run as train_tiny
 from training.evaluate import evaluate, main
-from training.run import RunFolder
+from training.runs.folder import RunFolder
 
 GAINS = np.array([[1.5, 0.0, -0.8, 0.3, 2.0, -1.0], [0.0, 1.5, 0.5, -0.6, 1.0, 2.0]])
 
@@ -136,9 +136,8 @@ def _replay(env, policy, target):
 @pytest.mark.slow
 def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_path, capsys):
     """Regression: every episode once carried the last episode's target, reward and distance."""
-    from training.checkpoints import load_policy
-    from training.evaluate import DeterministicPolicy
-    from training.run import RunFolder
+    from training.learning.checkpoints import DeterministicPolicy, load_policy
+    from training.runs.folder import RunFolder
 
     export = tmp_path / "traj.parquet"
     assert main([str(trained_run), "--episodes", "3", "--export", str(export)]) == 0

@@ -237,7 +237,7 @@ def test_ppo_trains_through_a_diverging_env():
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from models import PolicyOptions, ReachPolicy
-    from training.algorithm import EncoderPPO
+    from training.learning.algorithm import EncoderPPO
 
     venv = DummyVecEnv([lambda: diagrams.ReachEnv(config=_diverging_config(), camera=False)] * 2)
     graph = venv.envs[0].unwrapped.kinematic_graph

@@ -4,11 +4,11 @@ import dataclasses
 
 import pytest
 
-from training.config import parse_settings, train_config
 from training.experiment import GRIDS, TABLE1_TASKS, main, other_settings, trials
 from training.export_results import main as export_main
 from training.report import main as report_main
-from training.run import RunFolder, trial_state
+from training.runs.folder import RunFolder, trial_state
+from training.settings.config import parse_settings, train_config
 
 TINY = [
     "--steps", "256", "--cpus-per-trial", "1",

@@ -10,7 +10,7 @@ import pytest
 from tests.helpers import ROOT, tiny_config, trained_run
 from training.evaluate import main as evaluate_main
 from training.export_results import main
-from training.run import RunFolder
+from training.runs.folder import RunFolder
 
 
 @pytest.mark.slow

@@ -57,3 +57,25 @@ def test_our_modules_import_one_another_without_cycles():
     for name in sorted(modules):
         if name not in state:
             visit(name, [])
+
+
+# training's layers, lowest first: a subpackage imports only those below it (and itself), and
+# training.files; no subpackage imports a command (the modules at training's top level).
+TRAINING_LAYERS = {"settings": 0, "runs": 1, "learning": 2, "results": 2}
+
+
+def test_training_subpackages_import_only_the_layers_below_them():
+    modules = _modules()
+    packages = {n.split(".")[1] for n in modules if n.startswith("training.") and n.count(".") > 1}
+    top = {n for n in modules if n.startswith("training.") and n.count(".") == 1}
+    commands = top - {f"training.{p}" for p in packages} - {"training.files"}
+    assert packages == set(TRAINING_LAYERS)  # a new subpackage takes its place here
+    for name, imported in modules.items():
+        parts = name.split(".")
+        if parts[0] != "training" or len(parts) < 3:
+            continue
+        for module in imported & set(modules):
+            assert module not in commands, f"{name} imports the command {module}"
+            used = module.split(".")
+            if used[0] == "training" and len(used) > 2 and used[1] != parts[1]:  # another layer
+                assert TRAINING_LAYERS[used[1]] < TRAINING_LAYERS[parts[1]], f"{name} -> {module}"

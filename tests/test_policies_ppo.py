@@ -12,9 +12,9 @@ from stable_baselines3.common.env_util import make_vec_env
 import diagrams
 from models import VARIANTS, ImageFeatureRolloutBuffer, PolicyOptions, ReachPolicy
 from models.input_models import FEATURES_KEY
-from training.algorithm import EncoderPPO
-from training.checkpoints import load_policy
-from training.config import EncoderConfig, train_config
+from training.learning.algorithm import EncoderPPO
+from training.learning.checkpoints import load_policy
+from training.settings.config import EncoderConfig, train_config
 
 CASES = [
     ("cnn-gn", {}),

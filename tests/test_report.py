@@ -9,19 +9,13 @@ import pytest
 from diagrams.config import task_config
 from diagrams.scripted_reach import reference_score
 from tests.helpers import ROOT
-from training.config import TrainConfig, train_config
-from training.report import (
-    final_performance,
-    find_runs,
-    findings,
-    label_of,
-    main,
-    mean_curve,
-    paper_comparison,
-    plot_curves,
-    steps_to_threshold,
-    table,
-)
+from training.report import main
+from training.results.curves import mean_curve, plot_curves
+from training.results.findings import findings
+from training.results.runs import find_runs, label_of
+from training.results.stats import final_performance, steps_to_threshold
+from training.results.tables import paper_comparison, table
+from training.settings.config import TrainConfig, train_config
 
 # Two seeds of one model, evaluated every 50k steps up to 300k.
 SEED0 = [(0, -350, 0.0), (50_000, -100, 0.2), (100_000, 150, 0.5), (150_000, 210, 0.7),
@@ -88,7 +82,7 @@ def test_fresh_target_std_by_hand(tmp_path):
 def test_mean_curve_by_hand(tmp_path):
     _write_run(tmp_path, "cnn-gn", 0, SEED0)
     _write_run(tmp_path, "cnn-gn", 1, SEED1[:-1])  # one evaluation short: shared steps only
-    from training.report import find_runs
+    from training.results.runs import find_runs
 
     curve = mean_curve(find_runs(tmp_path))
     assert list(curve.step) == [0, 50_000, 100_000, 150_000, 200_000, 250_000]
@@ -226,7 +220,7 @@ def test_band_verdicts_need_three_seeds(tmp_path):
 
 
 def test_the_verdict_rule_is_the_papers_mean_inside_our_t_interval_by_hand():
-    from training.report import against_paper, t_interval
+    from training.results.stats import against_paper, t_interval
 
     # 250, 260, 270: mean 260, sem 10 / sqrt(3), t(0.975, 2) = 4.303: 260 +- 24.84.
     assert t_interval(np.array([250.0, 260.0, 270.0])) == pytest.approx((235.16, 284.84), abs=0.01)

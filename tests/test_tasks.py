@@ -13,7 +13,7 @@ import sdf
 from diagrams.builder import build_reach_diagram
 from tests.helpers import cli_run_dir
 from training.evaluate import main as evaluate_main
-from training.run import RunFolder
+from training.runs.folder import RunFolder
 from training.train import main as train_main
 
 TINY = [

@@ -20,16 +20,17 @@ from stable_baselines3.common.callbacks import BaseCallback
 import diagrams
 from diagrams.config import task_config
 from tests.helpers import TINY_ARGS, cli_run_dir, rows, tiny_config, train_process, trained_run
-from training.algorithm import DecayingLearningRate
-from training.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
-from training.config import SCHEMA, TrainConfig, train_config
-from training.envs import make_vec_env
 from training.files import atomic_path
-from training.loop import train
-from training.report import abandoned_markdown, abandoned_runs
-from training.run import SUBFOLDERS, RunFolder
+from training.learning.algorithm import DecayingLearningRate
+from training.learning.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
+from training.learning.envs import make_vec_env
+from training.learning.loop import train
+from training.learning.vec_env import MultiEnvVecEnv
+from training.results.runs import abandoned_runs
+from training.results.tables import abandoned_markdown
+from training.runs.folder import SUBFOLDERS, RunFolder
+from training.settings.config import SCHEMA, TrainConfig, train_config
 from training.train import main
-from training.vec_env import MultiEnvVecEnv
 
 
 @pytest.mark.slow
@@ -254,7 +255,7 @@ def test_resume_continues_each_envs_target_sequence(tmp_path):
     """Regression: building the model seeded the envs, so the first reset after a resume drew
     the targets of step 0 again instead of continuing from the restored RNG states."""
     from diagrams.task import sample_target
-    from training.checkpoints import load_model
+    from training.learning.checkpoints import load_model
 
     run = trained_run(tmp_path)
     checkpoint = latest_checkpoint(run)
@@ -491,11 +492,13 @@ def test_a_hostile_record_is_refused_not_read(tmp_path, kind):
 
 
 def test_a_model_zip_that_unpacks_too_large_is_refused(tmp_path, monkeypatch):
-    import training.checkpoints
+    import training.learning.checkpoints
 
     run = trained_run(tmp_path, steps=128, n_envs=2, checkpoint_every=64)
     assert model_step(run.final_model) == 128
-    monkeypatch.setattr(training.checkpoints, "MAX_MEMBER_BYTES", 500_000)  # under its members
+    monkeypatch.setattr(
+        training.learning.checkpoints, "MAX_MEMBER_BYTES", 500_000
+    )  # under its members
     with pytest.raises(ValueError, match=r"corrupt model file .*: member \S+ unpacks to"):
         model_step(run.final_model)
 
@@ -579,9 +582,9 @@ def test_an_evaluation_says_what_it_is_doing(tmp_path, capsys):
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from training.algorithm import build_model
-    from training.callbacks import Evaluation
-    from training.envs import make_vec_env
+    from training.learning.algorithm import build_model
+    from training.learning.callbacks import Evaluation
+    from training.learning.envs import make_vec_env
 
     run = RunFolder.create(tiny_config(eval_episodes=3), tmp_path)
     env = VecMonitor(make_vec_env(run.config, 3))
@@ -780,7 +783,7 @@ def test_a_batch_that_does_not_divide_the_rollout_is_one_line(tmp_path, capsys):
 
 
 def test_settings_parse_to_their_types():
-    from training.config import parse_settings
+    from training.settings.config import parse_settings
 
     assert parse_settings(["steps=1e6", "batch_size=64", "encoder.lr=1e-4", "workers=none"]) == {
         "steps": 1_000_000, "ppo": {"batch_size": 64}, "encoder": {"lr": 1e-4}, "workers": None,
@@ -788,7 +791,7 @@ def test_settings_parse_to_their_types():
 
 
 def test_settings_convert_by_their_annotations_not_their_defaults():
-    from training.config import parse_settings, setting_names
+    from training.settings.config import parse_settings, setting_names
 
     # input_models and update_threads default to None: their annotations still type them.
     items = ["input_models=false", "update_threads=2", "encoder.abandon_loss=none"]

@@ -8,10 +8,11 @@ import pytest
 import sdf
 from diagrams.config import task_config
 from tests.test_report import SEED0, _write_run
-from training.config import EncoderConfig, PPOConfig, TrainConfig, train_config
 from training.experiment import other_settings
-from training.report import find_runs, table
-from training.trial import EXECUTION, SELECTION, TRIAL, defining, role_of
+from training.results.runs import find_runs
+from training.results.tables import table
+from training.settings.config import EncoderConfig, PPOConfig, TrainConfig, train_config
+from training.settings.trial import EXECUTION, SELECTION, TRIAL, defining, role_of
 
 
 def test_runs_that_differ_in_one_setting_are_different_trials():
@@ -121,7 +122,7 @@ def test_the_configuration_imports_neither_torch_nor_drake():
     from tests.helpers import ROOT
 
     code = (
-        "import sys, training.config, training.trial, diagrams.config; "
+        "import sys, training.settings.config, training.settings.trial, diagrams.config; "
         "print(sorted({'torch', 'pydrake', 'stable_baselines3'} & set(sys.modules)))"
     )
     loaded = subprocess.run(
@@ -135,7 +136,7 @@ def test_a_new_model_variant_is_one_registry_entry(tmp_path, monkeypatch):
     the report's label, with nothing else changed: here an MLP actor with the input models."""
     from models import VARIANTS, Variant
     from tests.helpers import TINY_ARGS, cli_run_dir
-    from training.run import RunFolder
+    from training.runs.folder import RunFolder
     from training.train import main
 
     monkeypatch.setitem(VARIANTS, "mlp-in", Variant("target", True, True, "mlp"))

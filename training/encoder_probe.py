@@ -35,7 +35,7 @@ from diagrams.config import TaskConfig, parse_settings, replace_settings, task_c
 from diagrams.scripted_reach import ScriptedReach, scripted_episode
 from diagrams.task import ring_edges, ring_of
 from models.encoder import EncoderTrainer, ImageEncoder
-from training.config import EncoderConfig
+from training.settings.config import EncoderConfig
 
 FRAME_SOURCES = ("random", "scripted")
 BORDER_PX = 10  # a target nearer the image's border than this counts as "at the border"

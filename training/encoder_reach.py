@@ -33,9 +33,8 @@ def reach_episodes(run_dir: Path, which: str, episodes: int, seed: int) -> list[
     from diagrams import ReachEnv
     from diagrams.scripted_reach import ScriptedReach
     from diagrams.task import sample_target
-    from training.checkpoints import load_policy
-    from training.evaluate import DeterministicPolicy, model_path
-    from training.run import RunFolder
+    from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
+    from training.runs.folder import RunFolder
 
     run = RunFolder(run_dir)
     config = run.config
@@ -116,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         import pandas as pd
 
         from training.files import atomic_path
-        from training.run import RunFolder
+        from training.runs.folder import RunFolder
 
         records = reach_episodes(args.run_dir, args.model, args.episodes, args.seed)
         task = RunFolder(args.run_dir).config.task

@@ -18,36 +18,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pyarrow as pa
 
+from training.runs.folder import is_step
+
 if TYPE_CHECKING:
     from diagrams.closed_loop import Episode
+    from training.learning.checkpoints import DeterministicPolicy
 
 PROG = "python -m training.evaluate"
 VIDEO_SIZE = 400  # px: each 100x100 view scaled up 4x, nearest neighbour
-
-
-class DeterministicPolicy:
-    """A ReachPolicy as the callable PolicySystem expects; the encoder's target estimate too."""
-
-    def __init__(self, policy) -> None:
-        self.policy = policy
-
-    def __call__(self, observation: dict) -> np.ndarray:
-        return self.policy.predict(observation, deterministic=True)[0]
-
-    @property
-    def estimates_target(self) -> bool:
-        """Whether its encoder predicts the target (its objective's labels)."""
-        encoder = getattr(self.policy, "encoder", None)
-        return encoder is not None and encoder.objective.labels == "target"
-
-    def predict_target(self, observation: dict) -> np.ndarray:
-        import torch as th
-
-        if not self.estimates_target:
-            raise ValueError("this policy's encoder does not predict the target")
-        image = th.as_tensor(observation["image"][None])
-        with th.no_grad():
-            return self.policy.encoder.predict(image)[0].numpy()
 
 
 class EncodedTarget:
@@ -72,30 +50,8 @@ class EncodedTarget:
         return self.encoder.predict_target(observation)
 
 
-def _is_step(text: str) -> bool:
-    return text.isascii() and text.isdigit()
-
-
-def model_path(run, which: str) -> Path:
-    """The model zip ``which`` names: best, final, latest (checkpoint) or a checkpoint's step."""
-    from training.checkpoints import latest_checkpoint
-
-    if _is_step(which):
-        path = run.checkpoint_path(int(which))
-        if not path.exists():
-            steps = ", ".join(f"{step:,}" for step, _ in sorted(run.checkpoints())) or "none"
-            raise FileNotFoundError(
-                f"{run.path} has no checkpoint at step {int(which):,} (checkpoints: {steps})"
-            )
-        return path
-    path = latest_checkpoint(run) if which == "latest" else run.model_file(which)
-    if path is None or not path.exists():
-        raise FileNotFoundError(f"{run.path} has no {which} model")
-    return path
-
-
 def _model_choice(text: str) -> str:
-    if text in ("best", "final", "latest") or _is_step(text):
+    if text in ("best", "final", "latest") or is_step(text):
         return text
     raise argparse.ArgumentTypeError(f"{text!r}: expected best, final, latest or a step")
 
@@ -193,9 +149,9 @@ def evaluate(
     from diagrams.closed_loop import ClosedLoop
     from diagrams.task import sample_target
     from models import variant
-    from training.checkpoints import load_policy
     from training.files import atomic_path
-    from training.run import RunFolder
+    from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
+    from training.runs.folder import RunFolder
 
     run = RunFolder(run_dir)
     config = run.config

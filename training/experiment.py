@@ -24,14 +24,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from models.variants import VARIANTS
-from training.config import (
+from training.runs.folder import RunFolder, Status, trial_state
+from training.settings.config import (
     SUB_CONFIGS,
     TRAIN_PRESETS,
     TrainConfig,
     parse_settings,
     train_config,
 )
-from training.run import RunFolder, Status, trial_state
 
 ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")  # Table 1's columns
 IMAGE_MODELS = tuple(m for m in ALL_MODELS if VARIANTS[m].uses_images)
@@ -119,7 +119,7 @@ def other_settings(run: TrainConfig, config: TrainConfig) -> bool:
 
 def run_trial(config_json: str, run_dir: str) -> dict:
     """One trial, in a Ray worker: a fresh run, or the continuation of an interrupted one."""
-    from training.loop import train
+    from training.learning.loop import train
 
     config = TrainConfig.from_dict(json.loads(config_json))
     folder = Path(run_dir)

@@ -23,7 +23,7 @@ from pathlib import Path
 import pandas as pd
 
 from training.files import atomic_path, write_text_atomic
-from training.run import ABANDONED, CONFIG, RunFolder
+from training.runs.folder import ABANDONED, CONFIG, RunFolder
 
 
 def scalars(run: RunFolder) -> pd.DataFrame:
@@ -68,7 +68,7 @@ def export(run: RunFolder, out: Path, models: bool = False) -> None:
             shutil.copyfile(run.path / name, tmp)
     write_text_atomic(out / "scalars.csv", scalars(run).to_csv(index=False))
     if zips:
-        from training.checkpoints import save_policy_only
+        from training.learning.checkpoints import save_policy_only
 
         for name in zips:
             save_policy_only(run.path / name, out / name)

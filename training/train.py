@@ -6,7 +6,7 @@
 
 The run folder (docs/run_folders.md) holds config.json, TensorBoard logs (tb/), the per-episode
 monitor CSVs (monitor/), eval.csv, checkpoints/, best_model.zip and final_model.zip.
-This module is the command line only; the loop is ``training.loop``.
+This module is the command line only; the loop is ``training.learning.loop``.
 """
 
 from __future__ import annotations
@@ -19,15 +19,15 @@ from pathlib import Path
 
 from diagrams.config import TASKS
 from models.variants import NODE_ACTIONS, VARIANTS
-from training.config import (
+from training.learning.console import say
+from training.runs.folder import RunFolder, RunLocked, Status
+from training.settings.config import (
     TRAIN_PRESETS,
     TrainConfig,
     parse_settings,
     setting_names,
     train_config,
 )
-from training.console import say
-from training.run import RunFolder, RunLocked, Status
 
 PROG = "python -m training.train"
 # How to continue a run, as the user started it (``make train`` sets this to itself).
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             config = config_from_args(args)  # checked before torch loads: errors come at once
             run = RunFolder.create(config, args.out, args.name)
-        from training.loop import train  # torch and SB3
+        from training.learning.loop import train  # torch and SB3
 
         summary = train(
             run, resume=args.resume is not None, steps=args.steps if args.resume else None

@@ -19,15 +19,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecMonitor
 
-from training.algorithm import build_model, torch_threads
-from training.callbacks import (
+from training.files import read_record, write_text_atomic
+from training.learning.algorithm import build_model, torch_threads
+from training.learning.callbacks import (
     AbandonFrozenEncoder,
     Checkpoints,
     Evaluation,
     Progress,
     StopOnSignal,
 )
-from training.checkpoints import (
+from training.learning.checkpoints import (
     latest_checkpoint,
     load_model,
     model_step,
@@ -36,10 +37,9 @@ from training.checkpoints import (
     save_checkpoint,
     save_model,
 )
-from training.console import say
-from training.envs import make_vec_env
-from training.files import read_record, write_text_atomic
-from training.run import ABANDONED, RunFolder, Status
+from training.learning.console import say
+from training.learning.envs import make_vec_env
+from training.runs.folder import ABANDONED, RunFolder, Status
 
 
 def planned_steps(steps: int, rollout: int) -> int:

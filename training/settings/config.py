@@ -25,7 +25,15 @@ from diagrams.config import parse_settings as parse_task_settings
 from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
 from models.variants import PolicyOptions, check_ablations, variant
 from training.files import read_record
-from training.trial import AXIS, DEFAULT_PRESET, EXECUTION, SELECTION, TrialKey, defining, role
+from training.settings.trial import (
+    AXIS,
+    DEFAULT_PRESET,
+    EXECUTION,
+    SELECTION,
+    TrialKey,
+    defining,
+    role,
+)
 
 TRAIN_PRESETS = ("paper", "authors-code", "table1")
 # The env preset (the task file's) each training preset runs on.
@@ -173,7 +181,7 @@ class TrainConfig:
 
     @property
     def key(self) -> TrialKey:
-        """The trial's identity (``training.trial``): what it changes from its preset's
+        """The trial's identity (``training.settings.trial``): what it changes from its preset's
         defaults and its task file (a model that does not see ignores the camera and the
         encoder), and its seed."""
         registered = self.task.name in TASKS

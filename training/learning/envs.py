@@ -8,8 +8,8 @@ import gymnasium as gym
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from diagrams.config import TaskConfig
-from training.config import TrainConfig
-from training.vec_env import MultiEnvVecEnv
+from training.learning.vec_env import MultiEnvVecEnv
+from training.settings.config import TrainConfig
 
 
 def make_env(task: TaskConfig, camera: bool) -> gym.Env:

@@ -13,10 +13,10 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
-from training.checkpoints import model_step, rng_states, save_checkpoint, save_model
-from training.config import EncoderConfig
-from training.console import say
-from training.run import RunFolder
+from training.learning.checkpoints import model_step, rng_states, save_checkpoint, save_model
+from training.learning.console import say
+from training.runs.folder import RunFolder
+from training.settings.config import EncoderConfig
 
 
 class Evaluation(BaseCallback):

@@ -12,7 +12,7 @@ Layout (docs/run_folders.md):
 
 Nothing here unpickles: configs and RNG states are JSON, models are loaded by rebuilding the
 policy from config.json and reading the zip's tensors with ``weights_only``
-(``training.checkpoints``).
+(``training.learning.checkpoints``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ from pathlib import Path
 from filelock import FileLock, Timeout
 
 from diagrams.config import is_plain_name
-from training.config import TrainConfig
 from training.files import read_record, write_text_atomic
+from training.settings.config import TrainConfig
 
 CONFIG = "config.json"
 ABANDONED = "abandoned.json"
@@ -264,3 +264,8 @@ class RunFolder:
         writer.writeheader()
         writer.writerows({k: row[k] for k in EVAL_FIELDS} for row in rows)
         write_text_atomic(self.eval_log, buffer.getvalue())
+
+
+def is_step(text: str) -> bool:
+    """Whether ``text`` names a checkpoint by its step (plain ASCII digits)."""
+    return text.isascii() and text.isdigit()

@@ -1,4 +1,5 @@
-"""Checkpoints and models, saved atomically and loaded without unpickling anything.
+"""Checkpoints and models, saved atomically and loaded without unpickling anything; a loaded
+policy as the callable the closed loop drives (``DeterministicPolicy``).
 
 A checkpoint is an SB3 zip (model, both optimisers, step count; ``PPO.load`` reads it too) and,
 beside it, the RNG states of Python, NumPy, torch (and each GPU's, once used) and every env as
@@ -24,10 +25,10 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv
 
 from models import ReachPolicy
-from training.algorithm import EncoderPPO, build_model
-from training.config import TrainConfig
 from training.files import atomic_path, check_plain_file, read_record
-from training.run import RunFolder
+from training.learning.algorithm import EncoderPPO, build_model
+from training.runs.folder import RunFolder, is_step
+from training.settings.config import TrainConfig
 
 # Plain counters of the algorithm restored from a checkpoint's data (the rest is rebuilt).
 COUNTERS = ("num_timesteps", "_n_updates", "_episode_num")
@@ -266,3 +267,44 @@ def rng_states(env: VecEnv) -> dict:
             "episodes": env.episode_count,
         }
     return states
+
+
+class DeterministicPolicy:
+    """A ReachPolicy as the callable PolicySystem expects; the encoder's target estimate too."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+
+    def __call__(self, observation: dict) -> np.ndarray:
+        return self.policy.predict(observation, deterministic=True)[0]
+
+    @property
+    def estimates_target(self) -> bool:
+        """Whether its encoder predicts the target (its objective's labels)."""
+        encoder = getattr(self.policy, "encoder", None)
+        return encoder is not None and encoder.objective.labels == "target"
+
+    def predict_target(self, observation: dict) -> np.ndarray:
+        import torch as th
+
+        if not self.estimates_target:
+            raise ValueError("this policy's encoder does not predict the target")
+        image = th.as_tensor(observation["image"][None])
+        with th.no_grad():
+            return self.policy.encoder.predict(image)[0].numpy()
+
+
+def model_path(run, which: str) -> Path:
+    """The model zip ``which`` names: best, final, latest (checkpoint) or a checkpoint's step."""
+    if is_step(which):
+        path = run.checkpoint_path(int(which))
+        if not path.exists():
+            steps = ", ".join(f"{step:,}" for step, _ in sorted(run.checkpoints())) or "none"
+            raise FileNotFoundError(
+                f"{run.path} has no checkpoint at step {int(which):,} (checkpoints: {steps})"
+            )
+        return path
+    path = latest_checkpoint(run) if which == "latest" else run.model_file(which)
+    if path is None or not path.exists():
+        raise FileNotFoundError(f"{run.path} has no {which} model")
+    return path

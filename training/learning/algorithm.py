@@ -14,8 +14,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
 from models import EncoderTrainer, ImageFeatureRolloutBuffer, ReachPolicy
-from training.config import EncoderConfig, PPOConfig, TrainConfig
-from training.console import say
+from training.learning.console import say
+from training.settings.config import EncoderConfig, PPOConfig, TrainConfig
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,2 @@
+"""Learning: the PPO algorithm with the encoder's fit, its callbacks and checkpoints, the envs
+and the loop."""

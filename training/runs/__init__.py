@@ -1,0 +1,1 @@
+"""The run folder: its layout, of which ``RunFolder`` is the one owner."""
