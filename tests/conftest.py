@@ -1,9 +1,33 @@
-"""Shared fixtures: real envs and diagrams, built once per test module where they are reused."""
+"""Shared fixtures: real envs and diagrams, built once per test module where they are reused;
+one finished tiny run, trained once per session, that tests copy instead of training again."""
+
+import shutil
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import diagrams
+from tests.helpers import trained_run
+from training.runs.folder import RunFolder
+
+
+@pytest.fixture(scope="session")
+def finished_tiny_run(tmp_path_factory) -> RunFolder:
+    """A finished run of the tiny settings (``tests.helpers.TINY``), trained once: read only."""
+    return trained_run(tmp_path_factory.mktemp("finished"))
+
+
+@pytest.fixture
+def tiny_run(finished_tiny_run, tmp_path) -> Callable[..., RunFolder]:
+    """Copies of the session's finished tiny run: ``tiny_run(out=tmp_path, name=its name)``."""
+
+    def copy(out: Path | None = None, name: str | None = None) -> RunFolder:
+        source = finished_tiny_run.path
+        return RunFolder(shutil.copytree(source, Path(out or tmp_path) / (name or source.name)))
+
+    return copy
 
 
 @pytest.fixture(scope="module")

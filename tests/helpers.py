@@ -12,13 +12,28 @@ from training.runs.folder import RunFolder
 from training.settings.config import TrainConfig, train_config
 
 ROOT = Path(__file__).resolve().parents[1]
-# The tiny settings on the command line: 4 envs x 64 steps a rollout, the paper's PPO (4 epochs:
-# faster than table1's 10).
-TINY_ARGS = [
-    "--preset", "paper",
-    "--set", "n_steps=64", "--set", "batch_size=64", "--set", "eval_episodes=4",
-    "--set", "eval_every=512", "--set", "checkpoint_every=256", "--n-envs", "4",
-]  # fmt: skip
+# The tiny settings of every test that trains: 4 envs x 64 steps a rollout, the paper's PPO
+# (4 epochs: faster than table1's 10), in-process envs, evaluations of 2 episodes.
+TINY = {
+    "preset": "paper", "steps": 256, "n_envs": 4, "workers": 0, "eval_every": 256,
+    "eval_episodes": 2, "checkpoint_every": 10_000, "ppo": {"n_steps": 64, "batch_size": 64},
+}  # fmt: skip
+
+
+def _tiny(overrides: dict) -> dict:
+    """TINY with ``overrides`` (a ``ppo`` dict changes only the PPO settings it names)."""
+    return {**TINY, **overrides, "ppo": {**TINY["ppo"], **overrides.get("ppo", {})}}
+
+
+def tiny_args(**overrides) -> list[str]:
+    """The tiny settings with ``overrides`` as flags: ``--preset`` and ``--steps``, the rest
+    ``--set KEY=VALUE`` (``training.train``'s dialect, and the grid's)."""
+    settings = _tiny(overrides)
+    args = ["--preset", settings.pop("preset"), "--steps", str(settings.pop("steps"))]
+    ppo = {f"ppo.{key}": value for key, value in settings.pop("ppo").items()}
+    for key, value in {**settings, **ppo}.items():
+        args += ["--set", f"{key}={value}"]
+    return args
 
 
 def cli_run_dir(out: Path, *args: str) -> Path:
@@ -29,13 +44,9 @@ def cli_run_dir(out: Path, *args: str) -> Path:
 
 
 def tiny_config(**overrides) -> TrainConfig:
-    """A few-hundred-step run: 4 envs x 64 steps a rollout, in-process envs."""
-    settings = dict(
-        env="planar", model="mlp", steps=256, n_envs=4, eval_every=256, eval_episodes=2,
-        checkpoint_every=10_000, workers=0, ppo={"n_steps": 64, "batch_size": 64},
-    )  # fmt: skip
-    settings.update(overrides)
-    return train_config(settings.pop("preset", "paper"), **settings)
+    """The tiny settings with ``overrides`` (planar MLP unless they say otherwise)."""
+    settings = {"env": "planar", "model": "mlp", **_tiny(overrides)}
+    return train_config(settings.pop("preset"), **settings)
 
 
 def trained_run(out: Path, name: str | None = None, **overrides) -> RunFolder:

@@ -62,7 +62,7 @@ def test_non_finite_policy_output_is_an_error():
 
 @pytest.fixture(scope="module")
 def trained_run(tmp_path_factory):
-    run = train_tiny(tmp_path_factory.mktemp("runs"), model="cnn-gn", eval_episodes=2)
+    run = train_tiny(tmp_path_factory.mktemp("runs"), model="cnn-gn")
     return run.path
 
 
@@ -188,7 +188,7 @@ def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
 
 @pytest.fixture(scope="module")
 def state_run(tmp_path_factory):
-    return train_tiny(tmp_path_factory.mktemp("state"), model="gn", eval_episodes=2).path
+    return train_tiny(tmp_path_factory.mktemp("state"), model="gn").path
 
 
 @pytest.mark.slow

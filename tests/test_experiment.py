@@ -4,6 +4,7 @@ import dataclasses
 
 import pytest
 
+from tests.helpers import tiny_args
 from training.experiment import GRIDS, TABLE1_TASKS, main, other_settings, trials
 from training.export_results import main as export_main
 from training.report import main as report_main
@@ -11,10 +12,10 @@ from training.runs.folder import RunFolder, trial_state
 from training.settings.config import parse_settings, train_config
 
 TINY = [
-    "--steps", "256", "--cpus-per-trial", "1",
-    "--set", "n_envs=2", "--set", "n_steps=64", "--set", "batch_size=64",
-    "--set", "eval_every=128", "--set", "eval_episodes=2", "--set", "checkpoint_every=128",
-]  # fmt: skip
+    "--cpus-per-trial",
+    "1",
+    *tiny_args(preset="table1", n_envs=2, eval_every=128, checkpoint_every=128),
+]
 
 
 def tiny_name(model: str, seed: int, args: list[str] = TINY) -> str:
@@ -229,9 +230,8 @@ def test_grid_on_a_two_node_cluster_survives_a_killed_worker_node(tmp_path):
     args = [
         sys.executable, "-m", "training.experiment", "--address", cluster.address,
         "--env", "planar", "--models", "mlp", "--seeds", "2", "--out", str(out),
-        "--steps", "3072", "--cpus-per-trial", "1",
-        "--set", "n_envs=2", "--set", "n_steps=64", "--set", "batch_size=64",
-        "--set", "eval_every=1024", "--set", "eval_episodes=2", "--set", "checkpoint_every=128",
+        "--cpus-per-trial", "1",
+        *tiny_args(preset="table1", steps=3072, n_envs=2, eval_every=1024, checkpoint_every=128),
     ]  # fmt: skip
     process = subprocess.Popen(
         args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True

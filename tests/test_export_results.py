@@ -47,10 +47,10 @@ def test_models_exported_without_optimisers_evaluate_as_the_originals(tmp_path, 
         assert scored.splitlines()[1:] == exported.splitlines()[1:]  # all but the model's path
 
 
-def test_a_symlinked_record_is_not_exported(tmp_path, capsys):
+def test_a_symlinked_record_is_not_exported(tmp_path, capsys, tiny_run):
     """A shared run folder's eval.csv that links elsewhere would copy that file into git."""
     grid = tmp_path / "grid"
-    run = trained_run(grid, "linked")
+    run = tiny_run(grid, "linked")
     secret = tmp_path / "secret.txt"
     secret.write_text("not a record")
     run.eval_log.unlink()
@@ -62,11 +62,11 @@ def test_a_symlinked_record_is_not_exported(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("link", ["eval.csv", "monitor"])
-def test_nothing_is_written_through_a_link_in_the_destination(tmp_path, capsys, link):
+def test_nothing_is_written_through_a_link_in_the_destination(tmp_path, capsys, link, tiny_run):
     """A results folder in git can carry a link (a pulled commit): eval.csv -> a file outside,
     or monitor/ -> a folder outside; the export must not write through it."""
     grid = tmp_path / "grid"
-    trained_run(grid, "run")
+    tiny_run(grid, "run")
     outside = tmp_path / "outside"
     outside.mkdir()
     (outside / "precious.txt").write_text("keep me")

@@ -30,10 +30,25 @@ CASES = [
 ]
 
 
-def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, encoder=None, **options):
+@pytest.fixture(scope="module")
+def envs():
+    """Two real envs per (task, camera), built once for the module; each model seeds them."""
+    built = {}
+
+    def get(task: str, camera: bool):
+        if (task, camera) not in built:
+            kwargs = {"task": task, "camera": camera}
+            built[task, camera] = make_vec_env(diagrams.ReachEnv, 2, seed=0, env_kwargs=kwargs)
+        return built[task, camera]
+
+    yield get
+    for venv in built.values():
+        venv.close()
+
+
+def _ppo(envs, variant, task="planar", n_steps=64, algorithm=EncoderPPO, encoder=None, **options):
     """EncoderPPO (PPO and the encoder's own epochs) or plain PPO on two real envs."""
-    camera = VARIANTS[variant].uses_images
-    venv = make_vec_env(lambda: diagrams.ReachEnv(task, camera=camera), n_envs=2, seed=0)
+    venv = envs(task, VARIANTS[variant].uses_images)
     graph = venv.envs[0].unwrapped.kinematic_graph
     model = algorithm(
         ReachPolicy,
@@ -51,8 +66,8 @@ def _ppo(variant, task="planar", n_steps=64, algorithm=EncoderPPO, encoder=None,
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("variant", "options"), CASES)
-def test_each_variant_trains_one_ppo_update(variant, options):
-    model = _ppo(variant, algorithm=PPO, **options)
+def test_each_variant_trains_one_ppo_update(variant, options, envs):
+    model = _ppo(envs, variant, algorithm=PPO, **options)
     encoder = model.policy.encoder
     before = [p.detach().clone() for p in model.policy.ppo_parameters()]
     encoder_before = [p.detach().clone() for p in encoder.parameters()] if encoder else []
@@ -63,8 +78,8 @@ def test_each_variant_trains_one_ppo_update(variant, options):
         assert th.equal(a, b)  # PPO leaves the encoder alone
 
 
-def test_iiwa_cnn_gn_trains_one_ppo_update():
-    model = _ppo("cnn-gn", task="iiwa")
+def test_iiwa_cnn_gn_trains_one_ppo_update(envs):
+    model = _ppo(envs, "cnn-gn", task="iiwa")
     model.learn(total_timesteps=128)
     assert model.num_timesteps == 128
 
@@ -73,8 +88,8 @@ def test_iiwa_cnn_gn_trains_one_ppo_update():
 @pytest.mark.parametrize(
     ("variant", "options"), [("cnn-gn", {}), ("gn", {"node_actions": "dedicated"})]
 )
-def test_save_load_gives_identical_deterministic_actions(tmp_path, variant, options):
-    model = _ppo(variant, **options)
+def test_save_load_gives_identical_deterministic_actions(tmp_path, variant, options, envs):
+    model = _ppo(envs, variant, **options)
     model.learn(total_timesteps=128)
     env = diagrams.ReachEnv("planar", camera=variant.startswith("cnn"))
     observations = [env.reset(seed=s)[0] for s in range(5)]
@@ -115,10 +130,10 @@ def _rows_of(rows: th.Tensor, table: th.Tensor, atol: float = 1e-5) -> bool:
 
 
 @pytest.mark.slow
-def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
+def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update(envs):
     """Tested through EncoderPPO itself: in Algorithm 1's order (the encoder trains after PPO),
     PPO's minibatches carry the features the encoder had at the rollout's end, not the frames."""
-    model = _ppo("cnn-gn")
+    model = _ppo(envs, "cnn-gn")
     before = copy.deepcopy(model.policy.encoder)
     trained_on = _learn_recording_ppo_features(model)  # one rollout (2 envs x 64), one update
     buffer = model.rollout_buffer
@@ -141,10 +156,10 @@ def test_encoder_ppo_hands_ppo_the_features_of_the_encoder_before_its_update():
         assert model.encoder_loss_before_fit == pytest.approx(float(before.loss(frames, targets)))
 
 
-def test_encoder_fitted_before_ppo_hands_ppo_the_fitted_encoders_features():
+def test_encoder_fitted_before_ppo_hands_ppo_the_fitted_encoders_features(envs):
     """The authors' order: the encoder trains first, and PPO's epochs use its new features of
     the rollout's frames, those the next rollout acts with."""
-    model = _ppo("cnn-gn", encoder=EncoderConfig(fit_before_ppo=True))
+    model = _ppo(envs, "cnn-gn", encoder=EncoderConfig(fit_before_ppo=True))
     before = copy.deepcopy(model.policy.encoder)
     trained_on = _learn_recording_ppo_features(model)
     buffer = model.rollout_buffer
@@ -186,8 +201,8 @@ class _ForwardOnOtherFrames(BaseCallback):
         return True
 
 
-def test_features_are_computed_again_when_collections_do_not_match_the_frames():
-    model = _ppo("cnn-gn")
+def test_features_are_computed_again_when_collections_do_not_match_the_frames(envs):
+    model = _ppo(envs, "cnn-gn")
     before = copy.deepcopy(model.policy.encoder)
     model.learn(total_timesteps=128, callback=_ForwardOnOtherFrames())
     buffer = model.rollout_buffer
@@ -197,14 +212,14 @@ def test_features_are_computed_again_when_collections_do_not_match_the_frames():
         np.testing.assert_allclose(buffer._features, before.features(frames), atol=1e-5)
 
 
-def test_a_new_encoder_objective_is_one_registry_entry(monkeypatch):
+def test_a_new_encoder_objective_is_one_registry_entry(monkeypatch, envs):
     """An objective registered by name reaches the encoder's head, its labels and its loss
     through EncoderPPO, with nothing else changed: here, the joint state (6 x 5 on the iiwa)."""
     from models import objectives
 
     joints = objectives.Objective("joint_state", 30, "linear", "mse", abandon_loss=10.0)
     monkeypatch.setitem(objectives.OBJECTIVES, "joints", joints)
-    model = _ppo("cnn-gn", task="iiwa", encoder_objective="joints")
+    model = _ppo(envs, "cnn-gn", task="iiwa", encoder_objective="joints")
     head = model.policy.encoder.head_out
     assert head.out_features == 30
     before = head.weight.detach().clone()

@@ -11,15 +11,12 @@ import pytest
 import diagrams
 import sdf
 from diagrams.builder import build_reach_diagram
-from tests.helpers import cli_run_dir
+from tests.helpers import cli_run_dir, tiny_args
 from training.evaluate import main as evaluate_main
 from training.runs.folder import RunFolder
 from training.train import main as train_main
 
-TINY = [
-    "--preset", "paper", "--steps", "128", "--n-envs", "2", "--workers", "0", "--set", "n_steps=64",
-    "--set", "batch_size=64", "--set", "eval_every=128", "--set", "eval_episodes=2",
-]  # fmt: skip
+TINY = tiny_args(steps=128, n_envs=2, eval_every=128)
 
 
 def test_the_registry_is_the_task_files():

@@ -19,7 +19,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import diagrams
 from diagrams.config import task_config
-from tests.helpers import TINY_ARGS, cli_run_dir, rows, tiny_config, train_process, trained_run
+from tests.helpers import cli_run_dir, rows, tiny_args, tiny_config, train_process, trained_run
 from training.files import atomic_path
 from training.learning.algorithm import DecayingLearningRate
 from training.learning.checkpoints import latest_checkpoint, model_step, read_rng, restore_rng
@@ -65,9 +65,10 @@ def _steps(run: RunFolder) -> list[int]:
 @pytest.mark.slow
 @pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGKILL])
 def test_resume_after_a_kill_continues_steps_and_curves(tmp_path, how):
-    args = ["--env", "planar", "--model", "mlp", "--steps", "4096", "--out", str(tmp_path)]
-    process = train_process(*args, *TINY_ARGS)
-    run_dir = cli_run_dir(tmp_path, *args, *TINY_ARGS)
+    args = ["--env", "planar", "--model", "mlp", "--out", str(tmp_path)]
+    args += tiny_args(steps=4096, eval_every=512, checkpoint_every=256)
+    process = train_process(*args)
+    run_dir = cli_run_dir(tmp_path, *args)
     _wait_for_checkpoint(process, run_dir, 768)
     process.send_signal(how)
     output, _ = process.communicate(timeout=60)
@@ -141,9 +142,10 @@ def test_a_cut_rollouts_checkpoint_is_that_of_its_start(tmp_path, how, at, statu
 @pytest.mark.slow
 def test_sigterm_to_the_process_group_checkpoints(tmp_path):
     """Slurm, systemd and timeout signal the whole group, env workers included."""
-    args = ["--env", "planar", "--model", "mlp", "--steps", "100000", "--out", str(tmp_path)]
-    process = train_process(*args, *TINY_ARGS, "--workers", "2", start_new_session=True)
-    run_dir = cli_run_dir(tmp_path, *args, *TINY_ARGS)
+    args = ["--env", "planar", "--model", "mlp", "--out", str(tmp_path)]
+    args += tiny_args(steps=100_000, checkpoint_every=256, workers=2)
+    process = train_process(*args, start_new_session=True)
+    run_dir = cli_run_dir(tmp_path, *args)
     _wait_for_checkpoint(process, run_dir, 512)
     time.sleep(1.0)
     os.killpg(process.pid, signal.SIGTERM)
@@ -158,9 +160,8 @@ def test_sigterm_to_the_process_group_checkpoints(tmp_path):
 def test_a_signal_during_an_evaluation_stops_it_within_seconds(tmp_path):
     """Slurm's --signal sends SIGUSR1, then SIGKILL 30 s later: an untrained iiwa cnn-gn's
     evaluation to the time limit takes longer than that."""
-    args = ["--env", "iiwa", "--model", "cnn-gn", "--preset", "paper", "--steps", "100000",
-            "--n-envs", "4", "--workers", "2", "--set", "n_steps=64", "--set", "batch_size=64",
-            "--set", "eval_episodes=8", "--out", str(tmp_path)]  # fmt: skip
+    args = ["--env", "iiwa", "--model", "cnn-gn", "--out", str(tmp_path)]
+    args += tiny_args(steps=100_000, workers=2, eval_episodes=8)
     process = train_process(*args)
     for line in process.stdout:
         if line.startswith("evaluating 8 episodes at step 0"):
@@ -179,9 +180,10 @@ def test_a_signal_during_an_evaluation_stops_it_within_seconds(tmp_path):
 @pytest.mark.slow
 def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
     """``make train | tee log`` then Ctrl-C kills tee too: printing must not cost the checkpoint."""
-    args = ["--env", "planar", "--model", "mlp", "--steps", "100000", "--out", str(tmp_path)]
-    process = train_process(*args, *TINY_ARGS)
-    run_dir = cli_run_dir(tmp_path, *args, *TINY_ARGS)
+    args = ["--env", "planar", "--model", "mlp", "--out", str(tmp_path)]
+    args += tiny_args(steps=100_000, checkpoint_every=256)
+    process = train_process(*args)
+    run_dir = cli_run_dir(tmp_path, *args)
     _wait_for_checkpoint(process, run_dir, 512)
     before = _steps(RunFolder(run_dir))[-1]
     process.stdout.close()  # the reader of the pipe is gone
@@ -193,8 +195,8 @@ def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_during_start_up_is_one_line(tmp_path):
-    args = ["--env", "iiwa", "--model", "cnn-gn", "--out", str(tmp_path), *TINY_ARGS]
-    process = train_process(*args, "--workers", "2")
+    args = ["--env", "iiwa", "--model", "cnn-gn", "--out", str(tmp_path)]
+    process = train_process(*args, *tiny_args(workers=2))
     time.sleep(2.5)  # importing torch and SB3, starting the env workers
     process.send_signal(signal.SIGINT)
     output, _ = process.communicate(timeout=60)
@@ -251,13 +253,13 @@ def test_vec_env_workers_match_the_single_process_path():
 
 
 @pytest.mark.slow
-def test_resume_continues_each_envs_target_sequence(tmp_path):
+def test_resume_continues_each_envs_target_sequence(tiny_run):
     """Regression: building the model seeded the envs, so the first reset after a resume drew
     the targets of step 0 again instead of continuing from the restored RNG states."""
     from diagrams.task import sample_target
     from training.learning.checkpoints import load_model
 
-    run = trained_run(tmp_path)
+    run = tiny_run()
     checkpoint = latest_checkpoint(run)
     expected = []
     for state in read_rng(run, checkpoint)["envs"]:
@@ -409,8 +411,8 @@ def test_an_abandon_loss_that_is_no_limit_is_refused():
         TrainConfig.from_dict({**data, "encoder": {"warn_loss": 1, "abandon_loss": 1}})
 
 
-def test_an_unreadable_abandoned_json_is_a_clear_error(tmp_path):
-    run = trained_run(tmp_path)
+def test_an_unreadable_abandoned_json_is_a_clear_error(tiny_run):
+    run = tiny_run()
     (run.path / "abandoned.json").write_text('{"step": 3, "encoder_loss": true}')
     with pytest.raises(ValueError, match="encoder_loss is missing or not of type float or int"):
         train(run, resume=True)
@@ -437,8 +439,8 @@ def test_steps_that_are_not_whole_rollouts(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_resume_with_more_steps_trains_on_and_other_flags_are_refused(tmp_path, capsys):
-    run = trained_run(tmp_path)
+def test_resume_with_more_steps_trains_on_and_other_flags_are_refused(capsys, tiny_run):
+    run = tiny_run()
     assert main(["--resume", str(run.path), "--steps", "512"]) == 0
     assert _steps(RunFolder(run.path))[-1] == 512 and RunFolder(run.path).config.steps == 512
     assert main(["--resume", str(run.path), "--set", "n_envs=8"]) == 2
@@ -616,8 +618,8 @@ def test_a_run_stopped_during_its_final_evaluation_is_not_finished_without_it(tm
 
 
 @pytest.mark.slow
-def test_a_resume_without_a_checkpoint_starts_over_cleanly(tmp_path):
-    run = trained_run(tmp_path)
+def test_a_resume_without_a_checkpoint_starts_over_cleanly(tiny_run):
+    run = tiny_run()
     shutil.rmtree(run.checkpoint_dir)  # e.g. a kill before the first checkpoint
     train(run, resume=True)
     assert [p.name for p in (run.path / "monitor").iterdir()] == ["1.monitor.csv"]
@@ -648,8 +650,8 @@ def test_a_symlinked_subfolder_is_refused_and_nothing_written_through_it(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_second_process_on_a_locked_run_folder_refuses(tmp_path, capsys):
-    run = trained_run(tmp_path)
+def test_a_second_process_on_a_locked_run_folder_refuses(capsys, tiny_run):
+    run = tiny_run()
     with run.lock():
         assert main(["--resume", str(run.path), "--steps", "512"]) == 2
     assert "in use by another process" in capsys.readouterr().err
@@ -704,8 +706,8 @@ def test_an_image_model_trains_and_resumes_on_the_gpu(tmp_path):
 
 
 @pytest.mark.slow
-def test_eval_log_with_a_cut_off_or_empty_file(tmp_path, capsys):
-    run = trained_run(tmp_path)
+def test_eval_log_with_a_cut_off_or_empty_file(capsys, tiny_run):
+    run = tiny_run()
     text = run.eval_log.read_text()
     run.eval_log.write_text(text + "3072,-35")  # a row cut off mid-write
     with pytest.raises(ValueError, match=r"eval\.csv, line \d+"):
@@ -718,8 +720,8 @@ def test_eval_log_with_a_cut_off_or_empty_file(tmp_path, capsys):
     assert rows(run.eval_log)[0].keys() >= {"step", "mean_return"}  # with its header
 
 
-def test_temporary_files_of_a_killed_write_are_cleaned(tmp_path):
-    run = trained_run(tmp_path)
+def test_temporary_files_of_a_killed_write_are_cleaned(tiny_run):
+    run = tiny_run()
     stale = run.checkpoint_dir / ".step_000000256.123.tmp.zip"
     stale.write_bytes(b"half")
     with run.lock():
@@ -771,9 +773,8 @@ def test_impossible_settings_are_refused_before_anything_is_written(
 def test_a_batch_that_does_not_divide_the_rollout_is_one_line(tmp_path, capsys):
     import warnings
 
-    args = ["--model", "mlp", "--steps", "192", "--n-envs", "3", "--workers", "0",
-            "--set", "n_steps=64", "--set", "batch_size=50", "--set", "eval_every=192",
-            "--set", "eval_episodes=1", "--out", str(tmp_path)]  # fmt: skip
+    args = ["--model", "mlp", "--out", str(tmp_path)]
+    args += tiny_args(steps=192, n_envs=3, ppo={"batch_size": 50}, eval_every=192, eval_episodes=1)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         assert main(args) == 0

@@ -135,14 +135,14 @@ def test_a_new_model_variant_is_one_registry_entry(tmp_path, monkeypatch):
     """An entry in ``VARIANTS`` reaches the command line, the run's folder name, its policy and
     the report's label, with nothing else changed: here an MLP actor with the input models."""
     from models import VARIANTS, Variant
-    from tests.helpers import TINY_ARGS, cli_run_dir
+    from tests.helpers import cli_run_dir, tiny_args
     from training.runs.folder import RunFolder
     from training.train import main
 
     monkeypatch.setitem(VARIANTS, "mlp-in", Variant("target", True, True, "mlp"))
-    args = ["--env", "planar", "--model", "mlp-in", "--steps", "256", "--workers", "0"]
-    assert main([*args, *TINY_ARGS, "--out", str(tmp_path)]) == 0
-    run = RunFolder(cli_run_dir(tmp_path, *args, *TINY_ARGS))
+    args = ["--env", "planar", "--model", "mlp-in", "--out", str(tmp_path), *tiny_args()]
+    assert main(args) == 0
+    run = RunFolder(cli_run_dir(tmp_path, *args))
     assert run.path.name.startswith("planar-mlp-in-paper-") and run.finished
     (found,) = find_runs(tmp_path)
     assert found.label.startswith("mlp-in [paper] {n_envs=4")  # the tiny settings follow
