@@ -954,3 +954,33 @@ def test_a_resume_through_a_relative_path_keeps_its_own_monitor_csv(tmp_path, mo
     monitors = sorted((run.path / "monitor").glob("*.monitor.csv"))
     assert [m.name for m in monitors] == ["0.monitor.csv", "1.monitor.csv"]
     assert len(pd.read_csv(monitors[1], skiprows=1)) >= 4
+
+
+class _PoisonGradients(BaseCallback):
+    """A numerical fault inside the update after ``step``: one policy weight's gradient NaN."""
+
+    def __init__(self, step: int) -> None:
+        super().__init__()
+        self.step = step
+
+    def _on_rollout_end(self) -> None:
+        if self.num_timesteps == self.step:
+            self.model.policy.ppo_parameters()[0].register_hook(lambda grad: grad * np.nan)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+@pytest.mark.slow
+def test_an_update_that_leaves_the_policy_not_finite_stops_and_saves_none_of_it(tmp_path):
+    """Regression: a PPO update whose weights came out NaN (``learning_rate=1e30``, before it
+    was refused) was checkpointed, and every resume then crashed in torch's Normal."""
+    from training.learning.loop import PolicyDiverged
+
+    run = RunFolder.create(tiny_config(steps=1024, checkpoint_every=256), tmp_path)
+    with pytest.raises(PolicyDiverged, match="after its update at step 512"):
+        train(run, callbacks=[_PoisonGradients(512)])
+    assert _steps(run) == [256]  # the update at 512 came out NaN: no checkpoint holds it
+    assert not run.final_model.exists()
+    assert main(["--resume", str(run.path)]) == 0  # from 256, without the fault: it trains on
+    assert RunFolder(run.path).finished

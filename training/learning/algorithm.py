@@ -77,6 +77,8 @@ class EncoderPPO(PPO):
         self.encoder_loss_before_fit: float | None = None
         # Whether the last fit left the encoder's weights not finite (its features are NaN).
         self.encoder_diverged = False
+        # The step of the PPO update that left the policy's weights not finite (None: none did).
+        self.policy_diverged_at: int | None = None
         kwargs.setdefault("rollout_buffer_class", ImageFeatureRolloutBuffer)
         super().__init__(*args, **kwargs)
 
@@ -97,34 +99,49 @@ class EncoderPPO(PPO):
             return super().learn(*args, **kwargs)
 
     def collect_rollouts(self, *args, **kwargs) -> bool:
-        # A diverged encoder ends training (SB3's learn then ends it as usual) before any
-        # callback or the policy runs on its NaN features.
-        return not self.encoder_diverged and super().collect_rollouts(*args, **kwargs)
+        # A diverged encoder or policy ends training (SB3's learn then ends it as usual)
+        # before any callback or the policy runs on NaN weights or features.
+        if self.encoder_diverged or self.policy_diverged_at is not None:
+            return False
+        return super().collect_rollouts(*args, **kwargs)
 
     def train(self) -> None:
         with torch_threads(self.update_threads):
-            if self.encoder_trainer is None:
-                super().train()
-                return
-            labels = self.policy.encoder.objective.labels
-            frames, targets = self.rollout_buffer.frames_and_labels(labels)
-            frames, targets = frames.to(self.device), targets.to(self.device)
-            features = self.rollout_buffer.collected_features()
-            if features is None:
-                features = self.policy.image_features(frames)
-            with th.no_grad():
-                before = self.policy.encoder.feature_loss(features, targets)
-            self.encoder_loss_before_fit = float(before)
-            self.logger.record("encoder/loss_before_fit", self.encoder_loss_before_fit)
-            if self.encoder.fit_before_ppo:
-                self._fit_encoder(frames, targets)
-                if self.encoder_diverged:
-                    return  # no PPO on NaN features, and no more rollouts
-                features = self.policy.image_features(frames)
-            self.rollout_buffer.use_features(features)
+            try:
+                self._train()
+            except ValueError:  # torch's Normal refuses the NaN means of a diverging update
+                if self._policy_finite():
+                    raise
+        if not self._policy_finite():
+            self.policy_diverged_at = self.num_timesteps
+
+    def _policy_finite(self) -> bool:
+        return all(bool(th.isfinite(w).all()) for w in self.policy.ppo_parameters())
+
+    def _train(self) -> None:
+        """PPO's epochs, and the encoder's fit before or after them."""
+        if self.encoder_trainer is None:
             super().train()
-            if not self.encoder.fit_before_ppo:
-                self._fit_encoder(frames, targets)
+            return
+        labels = self.policy.encoder.objective.labels
+        frames, targets = self.rollout_buffer.frames_and_labels(labels)
+        frames, targets = frames.to(self.device), targets.to(self.device)
+        features = self.rollout_buffer.collected_features()
+        if features is None:
+            features = self.policy.image_features(frames)
+        with th.no_grad():
+            before = self.policy.encoder.feature_loss(features, targets)
+        self.encoder_loss_before_fit = float(before)
+        self.logger.record("encoder/loss_before_fit", self.encoder_loss_before_fit)
+        if self.encoder.fit_before_ppo:
+            self._fit_encoder(frames, targets)
+            if self.encoder_diverged:
+                return  # no PPO on NaN features, and no more rollouts
+            features = self.policy.image_features(frames)
+        self.rollout_buffer.use_features(features)
+        super().train()
+        if not self.encoder.fit_before_ppo:
+            self._fit_encoder(frames, targets)
 
     def _fit_encoder(self, frames: th.Tensor, targets: th.Tensor) -> None:
         self.encoder_loss = self.encoder_trainer.fit(frames, targets)

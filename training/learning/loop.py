@@ -85,6 +85,10 @@ def train(
         return _train(run, resume, callbacks)
 
 
+class PolicyDiverged(ValueError):
+    """A PPO update left the policy's weights not finite: its settings are at fault."""
+
+
 def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
     config = run.config
     say(
@@ -141,7 +145,13 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
         cut = stop.cut or not stop.rollout_complete  # by a signal or by another callback
         if cut:  # the weights (and RNG states) are those of the cut rollout's start
             model.num_timesteps = stop.rollout_start
-        if not model.encoder_diverged:  # NaN weights are never checkpointed
+        if model.policy_diverged_at is not None:  # NaN weights are never checkpointed
+            raise PolicyDiverged(
+                "the policy's weights are no longer finite after its update at step "
+                f"{model.policy_diverged_at:,}: nothing of it was saved (the checkpoints hold "
+                "finite weights); a smaller ppo.learning_rate or ppo.max_grad_norm may help"
+            )
+        if not model.encoder_diverged:
             save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)
         elapsed = time.monotonic() - start
         status = Status.INTERRUPTED if stop.cut else Status.STOPPED if cut else Status.FINISHED
