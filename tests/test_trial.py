@@ -146,3 +146,13 @@ def test_a_new_model_variant_is_one_registry_entry(tmp_path, monkeypatch):
     assert run.path.name.startswith("planar-mlp-in-paper-") and run.finished
     (found,) = find_runs(tmp_path)
     assert found.label.startswith("mlp-in [paper] {n_envs=4")  # the tiny settings follow
+
+
+def test_the_pooled_action_head_config_json_stores_is_a_choice_of_the_command_line():
+    from training.train import config_from_args, parser
+
+    def config(*args: str):
+        return config_from_args(parser().parse_args(["--model", "gn", *args]))
+
+    assert config("--node-actions", "pooled").name == config().name
+    assert config().node_actions == "pooled"

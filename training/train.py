@@ -49,8 +49,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--env", help=f"a task ({', '.join(TASKS)}) or a task file {_default('env')}")
     p.add_argument("--model", choices=tuple(VARIANTS), help=f"the model {_default('model')}")
     p.add_argument("--no-input-models", action="store_true", help="ablation (graph models)")
-    no_pooling = [m for m in NODE_ACTIONS if m != "pooled"]
-    p.add_argument("--node-actions", choices=no_pooling, help="ablation (graph models)")
+    p.add_argument(
+        "--node-actions",
+        choices=NODE_ACTIONS,
+        help="the action head: pooled (the paper's; default), or one per node, shared or "
+        "dedicated (an ablation of graph models)",
+    )
     p.add_argument("--steps", type=int, help=f"env steps {_default('steps')}")
     p.add_argument("--seed", type=int, help=_default("seed"))
     p.add_argument("--preset", choices=TRAIN_PRESETS, help=_default("preset"))
