@@ -22,8 +22,14 @@ class ActorCritic(nn.Module):
 
     Actor ``"gcn"``: node embeddings [u' || q'_i] through two GCN layers; mean-pooled to 256
     for a global action head, or all node embeddings (n x 256, flattened) for node-level heads.
-    Actor ``"mlp"``: two layers of 256 on the flat features. Critic: two layers of 256 on the
-    flat features, always.
+    Actor ``"mlp"``: two layers of 256 on the flat features. Critic ``"mlp"``: two layers of
+    256 on the flat features; ``"gcn"``: a GCN of its own, its node embeddings mean-pooled to
+    256 (no weight then depends on the number of nodes).
+
+    ``node_skip`` gives node-level heads each node's own input beside its embedding,
+    [GCN(V)_i || v_i]: nodes with the same neighbourhood (both of 2 nodes; the first two of 3,
+    with the last joint's edges to all) get the same embedding from D^-1/2 (A+I) D^-1/2 V,
+    whatever their states, and a shared head would give them the same action.
     """
 
     def __init__(
@@ -35,35 +41,47 @@ class ActorCritic(nn.Module):
         actor: str,
         a_hat: th.Tensor | None = None,
         node_actions: bool = False,
+        critic: str = "mlp",
+        node_skip: bool = False,
     ) -> None:
         super().__init__()
         self.global_dim, self.node_dim, self.num_nodes = global_dim, node_dim, num_nodes
-        self.node_actions = node_actions
+        self.node_actions, self.node_skip = node_actions, node_skip
         if actor == "gcn":
             self.gcn = GCN(global_dim + node_dim, HIDDEN, a_hat)
             self.actor_mlp = None
         else:
             self.gcn = None
             self.actor_mlp = mlp(features_dim)
-        self.critic = mlp(features_dim)
-        self.latent_dim_pi = HIDDEN * num_nodes if node_actions else HIDDEN
+        if critic == "gcn":
+            self.critic_gcn, self.critic = GCN(global_dim + node_dim, HIDDEN, a_hat), None
+        else:
+            self.critic_gcn, self.critic = None, mlp(features_dim)
+        self.node_latent = HIDDEN + (global_dim + node_dim if node_skip else 0)
+        self.latent_dim_pi = self.node_latent * num_nodes if node_actions else HIDDEN
         self.latent_dim_vf = HIDDEN
 
-    def node_embeddings(self, features: th.Tensor) -> th.Tensor:
-        """(B, n, 256): the GCN's output for the graph of each sample."""
+    def nodes(self, features: th.Tensor) -> th.Tensor:
+        """(B, n, g + j): each node's input, [u' || q'_i]."""
         batch = features.shape[0]
         u = features[:, : self.global_dim]
         q = features[:, self.global_dim :].reshape(batch, self.num_nodes, self.node_dim)
-        nodes = th.cat([u[:, None, :].expand(batch, self.num_nodes, self.global_dim), q], dim=2)
-        return self.gcn(nodes)
+        return th.cat([u[:, None, :].expand(batch, self.num_nodes, self.global_dim), q], dim=2)
 
     def forward_actor(self, features: th.Tensor) -> th.Tensor:
         if self.gcn is None:
             return self.actor_mlp(features)
-        embeddings = self.node_embeddings(features)
-        return embeddings.flatten(1) if self.node_actions else embeddings.mean(dim=1)
+        nodes = self.nodes(features)
+        embeddings = self.gcn(nodes)
+        if not self.node_actions:
+            return embeddings.mean(dim=1)
+        if self.node_skip:
+            embeddings = th.cat([embeddings, nodes], dim=2)
+        return embeddings.flatten(1)
 
     def forward_critic(self, features: th.Tensor) -> th.Tensor:
+        if self.critic_gcn is not None:
+            return self.critic_gcn(self.nodes(features)).mean(dim=1)
         return self.critic(features)
 
     def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:

@@ -28,9 +28,10 @@ class ReachPolicy(ActorCriticPolicy):
 
     ``input_models=False`` feeds raw node features to the GCN and the raw flat vector to the
     value net; ``node_actions`` ``"shared"`` or ``"dedicated"`` replaces the mean-pooled global
-    action head by per-node heads (graph models only). Log std is learned and state-independent
-    (initial 0); weights are orthogonal with gain sqrt(2), 0.01 for the action layer and 1 for
-    the value layer, biases 0.
+    action head by per-node heads (graph models only). An ``any_arm`` variant has no part sized
+    by the joint count: the shared per-node head, one log std for all joints, a mean-pooled
+    graph critic. Log std is learned and state-independent (initial 0); weights are orthogonal
+    with gain sqrt(2), 0.01 for the action layer and 1 for the value layer, biases 0.
     """
 
     def __init__(
@@ -88,7 +89,9 @@ class ReachPolicy(ActorCriticPolicy):
             num_nodes=extractor.num_nodes,
             actor=self.options.spec.actor,
             a_hat=a_hat,
-            node_actions=self.options.node_actions != "pooled",
+            node_actions=self.options.action_head != "pooled",
+            critic="gcn" if self.options.spec.any_arm else "mlp",
+            node_skip=self.options.spec.any_arm,
         )
 
     def _build(self, lr_schedule) -> None:
@@ -103,12 +106,14 @@ class ReachPolicy(ActorCriticPolicy):
         )
         super()._build(lr_schedule)
         n = self.action_space.shape[0]
-        if self.options.node_actions == "shared":
-            self.action_net = SharedNodeHead(n)
+        if self.options.action_head == "shared":
+            self.action_net = SharedNodeHead(n, self.mlp_extractor.node_latent)
             self.action_net.apply(partial(self.init_weights, gain=0.01))
-        elif self.options.node_actions == "dedicated":
+        elif self.options.action_head == "dedicated":
             self.action_net = DedicatedNodeHeads(n)
             self.action_net.reset_parameters(gain=0.01)
+        if self.options.spec.any_arm:  # one log std for all joints (broadcast by SB3's Normal)
+            self.log_std = th.nn.Parameter(th.full((1,), float(self.log_std_init)))
         # PPO's optimiser, without the encoder's parameters.
         self.optimizer = self.optimizer_class(
             self.ppo_parameters(), lr=lr_schedule(1), **self.optimizer_kwargs

@@ -32,6 +32,10 @@ class Variant:
     # everywhere and, with mean pooling, the GN actor cannot tell which joint is at which angle.
     # (It must enter before a nonlinearity: appended after F_j, the sums stay symmetric.)
     node_identity: bool = False
+    # No part sized by the joint count, so that the same weights act on any arm whose joints
+    # carry the same features: one action head shared by the nodes, one log std for all
+    # joints, and the value from the mean of a graph critic's node embeddings.
+    any_arm: bool = False
 
     def __post_init__(self) -> None:
         for name, valid in (("global_input", GLOBAL_INPUTS), ("actor", ACTORS)):
@@ -39,8 +43,11 @@ class Variant:
                 raise ValueError(
                     f"unknown {name} {getattr(self, name)!r}; valid: {', '.join(valid)}"
                 )
-        if self.node_identity and self.actor != "gcn":
-            raise ValueError("node_identity is an ablation of the graph actor (actor 'gcn')")
+        for option in ("node_identity", "any_arm"):
+            if getattr(self, option) and self.actor != "gcn":
+                raise ValueError(f"{option} is a variant of the graph actor (actor 'gcn')")
+        if self.node_identity and self.any_arm:
+            raise ValueError("node_identity sizes the joint input by the joint count: not any_arm")
 
     @property
     def uses_images(self) -> bool:
@@ -57,6 +64,9 @@ VARIANTS: dict[str, Variant] = {
     # Ablation: the graph models with node identities.
     "cnn-gn-id": Variant("image", True, True, "gcn", node_identity=True),
     "gn-id": Variant("target", True, True, "gcn", node_identity=True),
+    # For transfer across arms: the graph models with no part sized by the joint count.
+    "gn-any-arm": Variant("target", True, True, "gcn", any_arm=True),
+    "cnn-gn-any-arm": Variant("image", True, True, "gcn", any_arm=True),
 }
 
 
@@ -75,6 +85,8 @@ def check_ablations(model: str, input_models: bool | None, node_actions: str) ->
         raise ValueError(f"unknown node_actions {node_actions!r}; valid: {', '.join(NODE_ACTIONS)}")
     if spec.actor != "gcn" and (input_models is False or node_actions != "pooled"):
         raise ValueError(f"the ablations apply to the graph models only, not to {model!r}")
+    if spec.any_arm and node_actions != "pooled":
+        raise ValueError(f"{model!r} has its own action head (one shared by the nodes)")
 
 
 def graph_dict(graph: Any) -> dict:
@@ -117,6 +129,11 @@ class PolicyOptions:
     @property
     def uses_input_models(self) -> bool:
         return self.spec.input_models if self.input_models is None else self.input_models
+
+    @property
+    def action_head(self) -> str:
+        """The action head: "pooled" (the paper's), or per node, "shared" or "dedicated"."""
+        return "shared" if self.spec.any_arm else self.node_actions
 
     def kwargs(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

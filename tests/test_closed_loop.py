@@ -243,3 +243,18 @@ def test_rings_of_target_distance_hold_two_episodes_or_more():
     assert (rows[0]["radius_from"], rows[0]["radius_to"], rows[1]["radius_from"]) == (0.3, 0.5, 0.7)
     assert [row["success_rate"] for row in rows] == [1.0, 0.0]
     assert len(per_target([episode(r, True) for r in radii * 2], 1.0)) == 4
+
+
+@pytest.mark.slow
+def test_an_any_arm_policy_acts_on_an_arm_it_never_saw(tmp_path, capsys, tiny_run):
+    """Zero-shot transfer: trained on the 3-link arm, evaluated on the 4-link one; a policy
+    sized by its arm, or an arm whose joints carry other features, is refused in one line."""
+    run = train_tiny(tmp_path, "any-arm", env="planar3", model="gn-any-arm")
+    capsys.readouterr()
+    assert main([str(run.path), "--episodes", "2", "--env", "planar4"]) == 0
+    lines = capsys.readouterr().out.splitlines()  # the model, the result, the rings
+    assert lines[1].startswith("planar4, 2 episodes: return"), lines
+    assert main([str(run.path), "--episodes", "1", "--env", "iiwa"]) == 2
+    assert "on iiwa: its joints' features differ" in capsys.readouterr().err
+    assert main([str(tiny_run().path), "--episodes", "1", "--env", "planar4"]) == 2
+    assert "'mlp' cannot act on another arm" in capsys.readouterr().err

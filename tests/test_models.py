@@ -19,8 +19,8 @@ from models import (
     normalized_adjacency,
 )
 
-CHAIN = {2: [(0, 1)], 6: [(i, i + 1) for i in range(5)]}
-K = {2: 2, 6: 5}
+CHAIN = {n: [(i, i + 1) for i in range(n - 1)] for n in (2, 3, 4, 6)}
+K = {2: 2, 3: 2, 4: 2, 6: 5}  # features per joint: planar arms 2, the iiwa 5
 
 
 def _spaces(n, camera=True):
@@ -263,3 +263,29 @@ def test_node_identity_breaks_the_two_joint_symmetry_of_the_gn_actor():
             a = policy.get_distribution(observation).mode()
             b = policy.get_distribution(swapped).mode()
         assert th.allclose(a, b, atol=1e-6) is symmetric, name
+
+
+def test_an_any_arm_policy_has_the_same_parameters_on_every_arm_and_tells_its_joints_apart():
+    """Its weights fit chains of any length (of joints with the same features); with a shared
+    head and no skip, the first two of three nodes (the same neighbourhood) would always get
+    the same action."""
+    shapes = []
+    for n in (2, 3, 4):
+        policy = _policy("gn-any-arm", n)
+        shapes.append({name: p.shape for name, p in policy.named_parameters()})
+        with th.no_grad():
+            for layer in policy.action_net.modules():  # larger outputs than the 0.01 init
+                if isinstance(layer, th.nn.Linear):
+                    th.nn.init.normal_(layer.weight)
+            actions = policy.get_distribution(_batch(policy)).distribution.mean
+        assert th.all(actions[:, 0] != actions[:, 1])  # joints of the same neighbourhood
+    assert all(s == shapes[0] for s in shapes)
+    shared = _policy("gn", 3, node_actions="shared")
+    with th.no_grad():
+        actions = shared.get_distribution(_batch(shared)).distribution.mean
+    assert th.equal(actions[:, 0], actions[:, 1])  # the paper's shared head cannot
+
+
+def test_an_any_arm_model_takes_no_action_head_ablation():
+    with pytest.raises(ValueError, match="its own action head"):
+        PolicyOptions("gn-any-arm", _graph(3), node_actions="dedicated")

@@ -27,6 +27,8 @@ CASES = [
     ("gn", {"node_actions": "shared"}),
     ("gn", {"node_actions": "dedicated"}),
     ("gn-id", {}),
+    ("gn-any-arm", {}),
+    ("cnn-gn-any-arm", {}),
 ]
 
 

@@ -11,6 +11,7 @@ The Parquet schema is documented in docs/trajectories.md.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -134,9 +135,11 @@ def evaluate(
     progress: bool = True,
     target_from: Path | None = None,
     target_model: str = "best",
+    env: str | None = None,
 ) -> dict:
     """Run ``episodes`` closed-loop episodes of ``run_dir``'s policy (``which`` model); with
-    ``target_from``, a state policy acts on that image run's encoder's estimate of the target."""
+    ``target_from``, a state policy acts on that image run's encoder's estimate of the target;
+    with ``env`` (a task or a task file), on that arm instead of its own: zero-shot."""
     import imageio.v3 as iio
     import pyarrow.parquet as pq
 
@@ -147,21 +150,29 @@ def evaluate(
 
     from diagrams import build_reach_diagram
     from diagrams.closed_loop import ClosedLoop
+    from diagrams.config import task_config
     from diagrams.task import sample_target
     from models import variant
     from training.files import atomic_path
     from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
     from training.runs.folder import RunFolder
+    from training.settings.config import ENV_PRESET
 
     run = RunFolder(run_dir)
     config = run.config
+    if env is not None:
+        if target_from is not None:
+            raise ValueError("--env and --target-from: one at a time")
+        task = task_config(env, ENV_PRESET[config.preset])
+        config = dataclasses.replace(config, env=str(env), task=task)
     images = variant(config.model).uses_images
     path = model_path(run, which)
     reach = build_reach_diagram(config.task, camera=False)
     spec = reach.observation_spec(images)
     policy, step = load_policy(
-        path, config, spec.observation_space(), spec.action_space(), reach.graph
-    )
+        path, config, spec.observation_space(), spec.action_space(), reach.graph,
+        other_arm=env is not None,
+    )  # fmt: skip
     print(f"model: {path} (step {step:,})", flush=True)
     policy = DeterministicPolicy(policy)
     task = config.task
@@ -220,6 +231,7 @@ def evaluate(
         with atomic_path(video) as tmp:
             iio.imwrite(tmp, np.stack(frames), fps=round(1 / loop.config.control_period))
     summary = {
+        "task": config.task.name,
         "episodes": episodes,
         "model": str(path),
         "step": step,
@@ -267,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--target-model", type=_model_choice, default="best", help="IMAGE_RUN's model"
     )
+    parser.add_argument(
+        "--env", metavar="TASK",
+        help="act on another arm than the run's, zero-shot: a task or a task file (the "
+        "*-any-arm models only; default: the run's own task)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     for name in ("export", "video"):  # relative names go into the run folder
         path = getattr(args, name)
@@ -286,12 +303,13 @@ def main(argv: list[str] | None = None) -> int:
             args.meshcat,
             target_from=args.target_from,
             target_model=args.target_model,
+            env=args.env,
         )
     except (ValueError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(
-        f"{summary['episodes']} episodes: return {summary['mean_return']:.1f} "
+        f"{summary['task']}, {summary['episodes']} episodes: return {summary['mean_return']:.1f} "
         f"+- {summary['std_return']:.1f}, success {summary['success_rate']:.0%}, "
         f"length {summary['mean_length']:.1f}"
         + (

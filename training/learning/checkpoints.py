@@ -24,7 +24,7 @@ from gymnasium import spaces
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv
 
-from models import ReachPolicy
+from models import ReachPolicy, variant
 from training.files import atomic_path, check_plain_file, read_record
 from training.learning.algorithm import EncoderPPO, build_model
 from training.runs.folder import RunFolder, is_step
@@ -119,14 +119,30 @@ def _load_state(module: th.nn.Module, state: dict, path: Path, what: str) -> Non
 
 
 def load_policy(
-    path: Path, config: TrainConfig, observation_space: spaces.Dict, action_space: spaces.Box, graph
+    path: Path,
+    config: TrainConfig,
+    observation_space: spaces.Dict,
+    action_space: spaces.Box,
+    graph,
+    other_arm: bool = False,
 ) -> tuple[ReachPolicy, int]:
-    """The policy of a model zip (best, final or a checkpoint), for inference, and its step."""
+    """The policy of a model zip (best, final or a checkpoint), for inference, and its step.
+
+    ``other_arm``: the policy acts on another arm than it was trained on (``graph``, the
+    spaces and ``config.task`` are that arm's), which only an ``any_arm`` variant can."""
     data, params = _read_zip(path)
     _check_variant(path, data, config)
+    if other_arm and not variant(config.model).any_arm:
+        raise ValueError(
+            f"model {config.model!r} cannot act on another arm: parts of it are sized by the "
+            "joint count of the arm it was trained on (only the *-any-arm models are not)"
+        )
     kwargs = config.policy_kwargs(graph)
     policy = ReachPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
-    _load_state(policy, params.get("policy", {}), path, "policy")
+    # The graph's own buffers (its normalised adjacency) are the arm's acted on, not the file's.
+    state = {**params.get("policy", {}), **dict(policy.named_buffers(remove_duplicate=False))}
+    what = f"policy, on {config.task.name}: its joints' features differ" if other_arm else "policy"
+    _load_state(policy, state, path, what)
     return policy.eval(), _step_of(path, data)
 
 
