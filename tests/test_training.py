@@ -984,3 +984,38 @@ def test_an_update_that_leaves_the_policy_not_finite_stops_and_saves_none_of_it(
     assert not run.final_model.exists()
     assert main(["--resume", str(run.path)]) == 0  # from 256, without the fault: it trains on
     assert RunFolder(run.path).finished
+
+
+class _WeightsAtStart(BaseCallback):
+    """The policy's state at the start of training."""
+
+    def _on_training_start(self) -> None:
+        self.state = {k: v.clone() for k, v in self.model.policy.state_dict().items()}
+
+    def _on_step(self) -> bool:
+        return True
+
+
+@pytest.mark.slow
+def test_fine_tuning_on_another_arm_starts_from_the_trained_runs_best_model(tmp_path, capsys):
+    from training.learning.checkpoints import load_policy
+
+    source = trained_run(tmp_path / "source", env="planar3", model="gn-any-arm")
+    config = tiny_config(env="planar4", model="gn-any-arm", init_from=str(source.path))
+    run = RunFolder.create(config, tmp_path / "runs")
+    assert run.path.name.startswith("planar4-gn-any-arm-from-planar3-gn-any-arm-")
+    start = _WeightsAtStart()
+    assert train(run, callbacks=[start])["status"] == "finished"
+    assert f"policy from {source.best_model}" in capsys.readouterr().out
+    env = diagrams.ReachEnv("planar4", camera=False)
+    spaces = env.observation_space, env.action_space, env.kinematic_graph
+    trained, _ = load_policy(source.best_model, config, *spaces, other_arm=True)
+    expected = trained.state_dict()
+    assert start.state.keys() == expected.keys()
+    assert all(th.equal(start.state[k], expected[k]) for k in expected)
+    # A model sized by its arm cannot start from another arm's run; refused before any folder.
+    gn = trained_run(tmp_path / "gn", env="planar3", model="gn")
+    args = ["--env", "planar4", "--model", "gn", "--init-from", str(gn.path)]
+    assert main([*args, "--out", str(tmp_path / "refused"), *tiny_args()]) == 2
+    assert "sized by its arm's joint count" in capsys.readouterr().err
+    assert not (tmp_path / "refused").exists()

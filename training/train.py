@@ -20,7 +20,7 @@ from pathlib import Path
 from diagrams.config import TASKS
 from models.variants import NODE_ACTIONS, VARIANTS
 from training.learning.console import say
-from training.runs.folder import RunFolder, RunLocked, Status
+from training.runs.folder import RunFolder, RunLocked, Status, init_source
 from training.settings.config import (
     TRAIN_PRESETS,
     TrainConfig,
@@ -32,7 +32,7 @@ from training.settings.config import (
 PROG = "python -m training.train"
 # How to continue a run, as the user started it (``make train`` sets this to itself).
 RESUME_HINT = os.environ.get("GRAPHREACH_RESUME_HINT", f"{PROG} --resume {{run}}")
-SETTINGS = ("env", "model", "preset", "seed", "n_envs", "workers", "node_actions")
+SETTINGS = ("env", "model", "preset", "seed", "n_envs", "workers", "node_actions", "init_from")
 
 
 def _default(name: str) -> str:
@@ -64,6 +64,10 @@ def parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=Path("runs"), help="where run folders go (default: runs)"
     )
     p.add_argument("--name", help="run folder name (default: from the settings)")
+    p.add_argument(
+        "--init-from", metavar="RUN_DIR",
+        help="start from that run's best model (fine-tuning; on another arm: *-any-arm models)",
+    )  # fmt: skip
     p.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a run (--steps: to a new total)"
     )
@@ -115,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             run = resumed_run(args)
         else:
             config = config_from_args(args)  # checked before torch loads: errors come at once
+            if config.init_from is not None:
+                init_source(config)
             run = RunFolder.create(config, args.out, args.name)
         from training.learning.loop import train  # torch and SB3
 

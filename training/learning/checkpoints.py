@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from models import ReachPolicy, variant
 from training.files import atomic_path, check_plain_file, read_record
 from training.learning.algorithm import EncoderPPO, build_model
-from training.runs.folder import RunFolder, is_step
+from training.runs.folder import RunFolder, init_source, is_step
 from training.settings.config import TrainConfig
 
 # Plain counters of the algorithm restored from a checkpoint's data (the rest is rebuilt).
@@ -118,6 +118,12 @@ def _load_state(module: th.nn.Module, state: dict, path: Path, what: str) -> Non
         raise ValueError(f"{path} does not fit this run ({what}): {error}") from error
 
 
+def _policy_state(params: dict, policy: ReachPolicy) -> dict:
+    """A zip's policy tensors, with the graph's buffers (its normalised adjacency) of the arm
+    ``policy`` acts on instead of the file's."""
+    return {**params.get("policy", {}), **dict(policy.named_buffers(remove_duplicate=False))}
+
+
 def load_policy(
     path: Path,
     config: TrainConfig,
@@ -139,11 +145,20 @@ def load_policy(
         )
     kwargs = config.policy_kwargs(graph)
     policy = ReachPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
-    # The graph's own buffers (its normalised adjacency) are the arm's acted on, not the file's.
-    state = {**params.get("policy", {}), **dict(policy.named_buffers(remove_duplicate=False))}
     what = f"policy, on {config.task.name}: its joints' features differ" if other_arm else "policy"
-    _load_state(policy, state, path, what)
+    _load_state(policy, _policy_state(params, policy), path, what)
     return policy.eval(), _step_of(path, data)
+
+
+def init_policy(model: EncoderPPO, config: TrainConfig) -> tuple[Path, int]:
+    """Load the best model of the run ``config.init_from`` into ``model``'s policy (its
+    optimisers stay new): the zip's path and step. On another arm, an ``any_arm`` model only."""
+    path = model_path(init_source(config), "best")
+    data, params = _read_zip(path)
+    _check_variant(path, data, config)
+    state = _policy_state(params, model.policy)
+    _load_state(model.policy, state, path, f"policy, on {config.task.name}")
+    return path, _step_of(path, data)
 
 
 def load_model(path: Path, config: TrainConfig, env: VecEnv) -> EncoderPPO:

@@ -29,6 +29,7 @@ from training.learning.callbacks import (
     StopOnSignal,
 )
 from training.learning.checkpoints import (
+    init_policy,
     latest_checkpoint,
     load_model,
     model_step,
@@ -109,6 +110,9 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             restore_rng(run, checkpoint, env)
         else:
             model = build_model(config, env)
+            if config.init_from is not None:
+                path, step = init_policy(model, config)
+                say(f"policy from {path} (step {step:,})")
         if resume:  # from the checkpoint, or from step 0 if there is none
             _roll_back(run, checkpoint, model.num_timesteps, monitor)
         total = planned_steps(config.steps, config.rollout)

@@ -29,6 +29,7 @@ from pathlib import Path
 from filelock import FileLock, Timeout
 
 from diagrams.config import is_plain_name
+from models.variants import variant
 from training.files import read_record, write_text_atomic
 from training.settings.config import TrainConfig
 
@@ -269,3 +270,20 @@ class RunFolder:
 def is_step(text: str) -> bool:
     """Whether ``text`` names a checkpoint by its step (plain ASCII digits)."""
     return text.isascii() and text.isdigit()
+
+
+def init_source(config: TrainConfig) -> RunFolder:
+    """The run folder ``config.init_from`` names, checked: the same model, a best model, and
+    the same arm unless the model is an ``any_arm`` one (a ValueError says which fails)."""
+    source = RunFolder(config.init_from)
+    where = f"--init-from {source.path}"
+    if source.config.model != config.model:
+        raise ValueError(f"{where} is a {source.config.model!r} run, not {config.model!r}")
+    if not source.best_model.exists():
+        raise ValueError(f"{where} has no best model yet")
+    if source.config.task != config.task and not variant(config.model).any_arm:
+        raise ValueError(
+            f"{where} was trained on {source.config.task.name}: model {config.model!r} is "
+            "sized by its arm's joint count (only the *-any-arm models are not)"
+        )
+    return source

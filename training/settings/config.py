@@ -151,6 +151,9 @@ class TrainConfig:
     update_threads: int | None = role(EXECUTION, default=1)
     # The task, whole; None: read from ``env``'s task file under the preset's env preset.
     task: TaskConfig | None = None
+    # A run folder whose best model the policy starts from (fine-tuning, also on another arm
+    # for the *-any-arm models); None: from scratch.
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         check_fields(self)

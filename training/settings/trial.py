@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass
+from pathlib import PurePath
 from typing import Any
 
 ROLE = "role"
@@ -33,6 +34,7 @@ NAMED = {
     "node_actions": lambda v: (f"{v}-node-actions", f"{v} node actions"),
     "encoder.fit_before_ppo": lambda v: ("encoder-before-ppo", "encoder before PPO") if v else
     ("encoder-after-ppo", "encoder after PPO"),
+    "init_from": lambda v: (f"from-{PurePath(v).name}", f"from {PurePath(v).name}"),
 }  # fmt: skip
 MAX_SLUG = 120  # longer: the settings' tokens give way to a hash of them
 
