@@ -50,14 +50,17 @@ PANDA_DH = [(0, 0.333, 0), (0, 0, -np.pi / 2), (0, 0.316, np.pi / 2), (0.0825, 0
             (-0.0825, 0.384, -np.pi / 2), (0, 0, np.pi / 2), (0.088, 0, np.pi / 2)]  # fmt: skip
 
 
-def test_planar_3link_kinematics_and_graph():
-    built = build_reach_diagram(diagrams.task_config("planar3"), camera=False)
-    assert built.graph.joint_names == ("joint1", "joint2", "joint3")
-    assert built.graph.edges == ((0, 1), (1, 2)) and built.graph.end_effector_node == 2
+@pytest.mark.parametrize(("task", "links"), [("planar3", 3), ("planar4", 4)])
+def test_planar_n_link_kinematics_and_graph(task, links):
+    """n links of 1/n m: the end effector by hand, a chain graph ending at the last joint."""
+    built = build_reach_diagram(diagrams.task_config(task), camera=False)
+    assert built.graph.joint_names == tuple(f"joint{i + 1}" for i in range(links))
+    assert built.graph.edges == tuple((i, i + 1) for i in range(links - 1))
+    assert built.graph.end_effector_node == links - 1
     rng = np.random.default_rng(1)
-    for q in rng.uniform(-np.pi, np.pi, (10, 3)):
+    for q in rng.uniform(-np.pi, np.pi, (10, links)):
         angles = np.cumsum(q)
-        by_hand = [np.sin(angles).sum() / 3, -np.cos(angles).sum() / 3, 0.0]
+        by_hand = [np.sin(angles).sum() / links, -np.cos(angles).sum() / links, 0.0]
         np.testing.assert_allclose(_end_effector(built, q), by_hand, atol=1e-12)
 
 
