@@ -185,12 +185,13 @@ def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
     process = train_process(*args)
     run_dir = cli_run_dir(tmp_path, *args)
     _wait_for_checkpoint(process, run_dir, 512)
-    before = _steps(RunFolder(run_dir))[-1]
     process.stdout.close()  # the reader of the pipe is gone
     time.sleep(1.0)
+    sent = time.time()
     process.send_signal(signal.SIGINT)
     assert process.wait(timeout=60) == 128 + signal.SIGINT
-    assert _steps(RunFolder(run_dir))[-1] > before  # the checkpoint of the signal
+    newest = RunFolder(run_dir).checkpoint_path(_steps(RunFolder(run_dir))[-1])
+    assert newest.stat().st_mtime >= sent  # the checkpoint of the signal (its rollout's start)
 
 
 @pytest.mark.slow

@@ -23,6 +23,7 @@ from training.runs.folder import is_step
 
 if TYPE_CHECKING:
     from diagrams.closed_loop import Episode
+    from diagrams.shifts import Shift
     from training.learning.checkpoints import DeterministicPolicy
 
 PROG = "python -m training.evaluate"
@@ -49,6 +50,32 @@ class EncodedTarget:
 
     def predict_target(self, observation: dict) -> np.ndarray:
         return self.encoder.predict_target(observation)
+
+
+class ShiftedView:
+    """A policy that sees the camera's images as a visual shift's camera would give them
+    (``diagrams.shifts``); the encoder's estimate is of the same shifted image."""
+
+    def __init__(self, policy, shift: Shift, seed: int) -> None:
+        self.policy, self.shift = policy, shift
+        self.rng = np.random.default_rng(seed)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (camera's, shifted)
+
+    def _seen(self, observation: dict) -> dict:
+        grey = observation["image"]
+        if self._last is None or not np.array_equal(self._last[0], grey):
+            self._last = (grey.copy(), self.shift.image(grey, self.rng))
+        return {**observation, "image": self._last[1]}
+
+    def __call__(self, observation: dict) -> np.ndarray:
+        return self.policy(self._seen(observation))
+
+    @property
+    def estimates_target(self) -> bool:
+        return self.policy.estimates_target
+
+    def predict_target(self, observation: dict) -> np.ndarray:
+        return self.policy.predict_target(self._seen(observation))
 
 
 def _model_choice(text: str) -> str:
@@ -136,10 +163,12 @@ def evaluate(
     target_from: Path | None = None,
     target_model: str = "best",
     env: str | None = None,
+    shift: Shift | None = None,
 ) -> dict:
     """Run ``episodes`` closed-loop episodes of ``run_dir``'s policy (``which`` model); with
     ``target_from``, a state policy acts on that image run's encoder's estimate of the target;
-    with ``env`` (a task or a task file), on that arm instead of its own: zero-shot."""
+    with ``env`` (a task or a task file), on that arm instead of its own: zero-shot; with
+    ``shift``, an image policy sees its scene under that visual shift (the same targets)."""
     import imageio.v3 as iio
     import pyarrow.parquet as pq
 
@@ -197,6 +226,11 @@ def evaluate(
         if not policy.estimates_target:
             raise ValueError(f"{target_from}'s encoder does not predict the target")
     sees = images or target_from is not None
+    if shift is not None:
+        if not sees:
+            raise ValueError(f"{run_dir} is a state model ({config.model}): it sees no images")
+        task = shift.scene(task)
+        policy = ShiftedView(policy, shift, seed)
     visualizer = None
     if meshcat:
         from pydrake.geometry import StartMeshcat
@@ -232,6 +266,7 @@ def evaluate(
             iio.imwrite(tmp, np.stack(frames), fps=round(1 / loop.config.control_period))
     summary = {
         "task": config.task.name,
+        "shift": None if shift is None else shift.name,
         "episodes": episodes,
         "model": str(path),
         "step": step,

@@ -1,0 +1,66 @@
+"""The visual-shift suite: shifts as data, and ``training.robustness`` on a trained image run."""
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from diagrams.config import task_config
+from diagrams.shifts import SHIFTS, changes_the_scene, shift
+from tests.helpers import trained_run
+from training.evaluate import evaluate
+from training.robustness import main
+
+
+def test_a_shift_changes_the_scene_or_the_image_only():
+    planar, iiwa = task_config("planar"), task_config("iiwa")
+    assert shift("plain floor").scene(iiwa).scene_sdfs == ("floor_plain.sdf",)  # replaced
+    assert shift("distractors").scene(iiwa).scene_sdfs == ("floor.sdf", "distractors_floor.sdf")
+    assert shift("distractors").scene(planar).scene_sdfs == ("distractors_below.sdf",)
+    higher = shift("camera 5 cm higher").scene(iiwa).camera
+    assert higher.height == pytest.approx(iiwa.camera.height + 0.05)
+    assert higher.fov_y == pytest.approx(iiwa.camera.fov_y)  # the same lens
+    for name in SHIFTS:  # the targets and the arm stay
+        moved = SHIFTS[name].scene(iiwa)
+        assert (moved.robot_sdf, moved.target_sdf, moved.target_radius) == (
+            iiwa.robot_sdf, iiwa.target_sdf, iiwa.target_radius)  # fmt: skip
+    assert not changes_the_scene(shift("sun"), iiwa)  # lit by a sun already
+    assert changes_the_scene(shift("sun"), planar) and changes_the_scene(shift("darker"), planar)
+    grey = np.full((4, 4), 200, np.uint8)
+    assert (shift("darker").image(grey, np.random.default_rng(0)) == 160).all()
+    assert (shift("brighter").image(grey, np.random.default_rng(0)) == 240).all()
+    noisy = [shift("noise").image(grey, np.random.default_rng(3)) for _ in range(2)]
+    assert np.array_equal(*noisy) and noisy[0].dtype == np.uint8 and not (noisy[0] == 200).all()
+    with pytest.raises(ValueError, match="unknown shift 'fog'; valid: none, darker"):
+        shift("fog")
+
+
+@pytest.fixture(scope="module")
+def image_run(tmp_path_factory):
+    return trained_run(tmp_path_factory.mktemp("runs"), model="cnn-gn")
+
+
+@pytest.mark.slow
+def test_robustness_tables_every_shift_on_the_same_targets(image_run, tmp_path, capsys):
+    shifts = "none,darker,no sun,distractors"
+    assert main([str(image_run.path), "--episodes", "2", "--shifts", shifts]) == 0
+    table = pd.read_csv(image_run.path / "robustness.csv")
+    assert list(table["shift"]) == ["none", "darker", "distractors"]  # "no sun": no change
+    assert (table["episodes"] == 2).all() and table["encoder_error_m"].notna().all()
+    assert "Left out, as they change nothing of this scene: no sun." in capsys.readouterr().out
+    assert (image_run.path / "robustness.png").stat().st_size > 0
+    targets = []
+    for name in ("none", "distractors"):
+        export = tmp_path / f"{name}.parquet"
+        evaluate(image_run.path, 2, export=export, progress=False, shift=shift(name))
+        rows = pq.read_table(export).to_pandas().drop_duplicates("episode")
+        targets.append(np.stack(rows["target"]))
+    np.testing.assert_array_equal(*targets)
+
+
+@pytest.mark.slow
+def test_robustness_refuses_a_state_model_and_an_unknown_shift(tmp_path, tiny_run, capsys):
+    assert main([str(tiny_run().path), "--episodes", "1", "--shifts", "none"]) == 2
+    assert "it sees no images" in capsys.readouterr().err
+    assert main([str(tmp_path), "--shifts", "fog"]) == 2
+    assert "unknown shift 'fog'" in capsys.readouterr().err

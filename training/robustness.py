@@ -1,0 +1,139 @@
+"""How far visual shifts drop a trained image policy: each shift of ``diagrams.shifts``, in
+closed loop on the same targets.
+
+    python -m training.robustness RUN_DIR [--episodes 50] [--shifts none,darker,...]
+        [--model best] [--seed 0]
+
+Writes into RUN_DIR ``robustness.csv`` and ``robustness.md`` (per shift: success, mean return,
+the encoder's error) and ``robustness.png`` (the policy's first view under each shift). A shift
+that changes nothing of the run's scene (``sun`` where the scene has its sun already) is left
+out and named. It works on any image model, trained with randomisation or without.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from diagrams.shifts import SHIFTS, Shift, changes_the_scene, shift
+from training.evaluate import evaluate
+from training.files import atomic_path, write_text_atomic
+from training.runs.folder import RunFolder
+
+PROG = "python -m training.robustness"
+
+
+def first_views(task, shifts: list[Shift], seed: int) -> list[np.ndarray]:
+    """The policy's grey view of the first episode's start under each shift."""
+    import diagrams
+    from diagrams.task import sample_target
+
+    target = sample_target(task, np.random.default_rng(seed))  # evaluate's first target
+    views = []
+    for change in shifts:
+        env = diagrams.ReachEnv(config=change.scene(task), camera=True)
+        observation, _ = env.reset(seed=seed, options={"target": tuple(target)})
+        views.append(change.image(observation["image"][0], np.random.default_rng(seed)))
+        env.close()
+    return views
+
+
+def picture(views: list[np.ndarray], names: list[str], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+
+    columns = min(len(views), 6)
+    rows = -(-len(views) // columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(2.0 * columns, 2.2 * rows), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for ax, view, name in zip(axes.flat, views, names, strict=False):
+        ax.imshow(view, cmap="gray", vmin=0, vmax=255)
+        ax.set_title(name, fontsize=9)
+    figure.tight_layout()
+    with atomic_path(path) as tmp:
+        figure.savefig(tmp, dpi=120, format="png")
+    plt.close(figure)
+
+
+def markdown(table: pd.DataFrame, run: Path, episodes: int, skipped: list[str]) -> str:
+    lines = [
+        f"Visual shifts, {run.name}: {episodes} episodes each, the same targets "
+        "(`python -m training.robustness`; the shifts: `diagrams/shifts.py`).",
+        "",
+        "| shift | what changes | success | mean return | encoder error (m) |",
+        "|---|---|---|---|---|",
+    ]
+    for row in table.itertuples():
+        lines.append(
+            f"| {row.shift} | {row.description} | {row.success_rate:.0%} | "
+            f"{row.mean_return:.1f} | {row.encoder_error_m:.3f} |"
+        )
+    if skipped:
+        lines += ["", "Left out, as they change nothing of this scene: " + ", ".join(skipped) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--episodes", type=int, default=50, help="episodes under each shift")
+    parser.add_argument(
+        "--shifts", default=",".join(SHIFTS), help="comma-separated names (default: all)"
+    )
+    parser.add_argument("--model", default="best", help="best, final, latest or a step")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the episodes' targets")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be at least 1")
+    try:
+        shifts = [shift(name.strip()) for name in args.shifts.split(",")]
+        run = RunFolder(args.run_dir)
+        task = run.config.task
+        kept = [s for s in shifts if s.name == "none" or changes_the_scene(s, task)]
+        skipped = [s.name for s in shifts if s not in kept]
+        rows = []
+        for change in kept:
+            print(f"shift {change.name!r}: {change.description}", flush=True)
+            summary = evaluate(
+                run.path, args.episodes, args.model, args.seed, progress=False, shift=change
+            )
+            rows.append(
+                {
+                    "shift": change.name,
+                    "description": change.description,
+                    "episodes": args.episodes,
+                    "success_rate": summary["success_rate"],
+                    "mean_return": summary["mean_return"],
+                    "std_return": summary["std_return"],
+                    "encoder_error_m": summary.get("encoder_error_m", float("nan")),
+                    "model": summary["model"],
+                }
+            )
+        table = pd.DataFrame(rows)
+        picture(
+            first_views(task, kept, args.seed), [s.name for s in kept], run.path / "robustness.png"
+        )
+    except (ValueError, FileNotFoundError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    write_text_atomic(run.path / "robustness.csv", table.to_csv(index=False))
+    text = markdown(table, run.path, args.episodes, skipped)
+    write_text_atomic(run.path / "robustness.md", text)
+    print(text)
+    print(f"wrote {run.path}/robustness.csv, robustness.md, robustness.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
