@@ -21,7 +21,8 @@ class ActorCritic(nn.Module):
     """SB3's ``mlp_extractor``: features -> (latent_pi, latent_vf).
 
     Actor ``"gcn"``: node embeddings [u' || q'_i] through two GCN layers; mean-pooled to 256
-    for a global action head, or all node embeddings (n x 256, flattened) for node-level heads.
+    for a global action head, or all node embeddings (n x 256, flattened; with ``node_skip``
+    each beside its node's input) for node-level heads.
     Actor ``"mlp"``: two layers of 256 on the flat features. Critic ``"mlp"``: two layers of
     256 on the flat features; ``"gcn"``: a GCN of its own, its node embeddings mean-pooled to
     256 (no weight then depends on the number of nodes).
@@ -89,7 +90,8 @@ class ActorCritic(nn.Module):
 
 
 class SharedNodeHead(nn.Module):
-    """One Linear(256 -> 1) applied to every node's embedding: one action per node."""
+    """One Linear(hidden -> 1) applied to every node's latent (its 256-d embedding, with the
+    node's own input beside it for an any-arm model): one action per node."""
 
     def __init__(self, num_nodes: int, hidden: int = HIDDEN) -> None:
         super().__init__()

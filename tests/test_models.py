@@ -289,3 +289,13 @@ def test_an_any_arm_policy_has_the_same_parameters_on_every_arm_and_tells_its_jo
 def test_an_any_arm_model_takes_no_action_head_ablation():
     with pytest.raises(ValueError, match="its own action head"):
         PolicyOptions("gn-any-arm", _graph(3), node_actions="dedicated")
+
+
+@pytest.mark.slow
+def test_docs_models_md_is_what_describe_models_writes(tmp_path):
+    """docs/models.md is generated from the code: a new variant or layer must regenerate it."""
+    from tests.helpers import ROOT
+    from training.describe_models import main
+
+    main(["--out", str(tmp_path / "models.md")])
+    assert (tmp_path / "models.md").read_text() == (ROOT / "docs" / "models.md").read_text()

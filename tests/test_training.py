@@ -1020,3 +1020,15 @@ def test_fine_tuning_on_another_arm_starts_from_the_trained_runs_best_model(tmp_
     assert main([*args, "--out", str(tmp_path / "refused"), *tiny_args()]) == 2
     assert "sized by its arm's joint count" in capsys.readouterr().err
     assert not (tmp_path / "refused").exists()
+
+
+def test_an_init_source_must_match_the_model_its_options_and_the_arm(tiny_run):
+    from training.runs.folder import init_source
+
+    source = str(tiny_run().path)  # a planar mlp run
+    assert init_source(tiny_config(init_from=source)).path == Path(source)
+    assert init_source(tiny_config(init_from=source, preset="authors-code"))  # the same arm
+    with pytest.raises(ValueError, match="has model 'mlp', this run 'gn'"):
+        init_source(tiny_config(model="gn", init_from=source))
+    with pytest.raises(ValueError, match=r"another arm \(planar\): model 'mlp' is sized by"):
+        init_source(tiny_config(env="planar3", init_from=source))

@@ -12,6 +12,7 @@ from torch import nn
 
 import diagrams
 from models import NODE_ACTIONS, VARIANTS, PolicyOptions, ReachPolicy
+from training.files import write_text_atomic
 
 CONFIGS = [(variant, {}) for variant in VARIANTS] + [
     ("cnn-gn", {"input_models": False}),
@@ -68,10 +69,10 @@ def describe(task: str) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("docs/models.md"))
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     header = [
         "# Model architectures",
         "",
@@ -79,13 +80,14 @@ def main() -> None:
         "Names: `encoder` is F_encoder (its `head_*` layers serve only its own loss),",
         "`features_extractor.global_model` is F_g, `features_extractor.joint_model` is F_j,",
         "`mlp_extractor.gcn` the policy graph network, `mlp_extractor.actor_mlp` the MLP policy",
-        "of the baselines, `mlp_extractor.critic` + `value_net` the value function,",
+        "of the baselines, `mlp_extractor.critic` (or `critic_gcn`, mean-pooled, in the any-arm",
+        "models) + `value_net` the value function,",
         "`action_net` the output layer to the action means, `log_std` the learned log std.",
         "The GCN's normalised adjacency is a fixed buffer, not a parameter.",
         "",
     ]
     text = "\n".join(header) + "\n" + "\n".join(describe(task) for task in diagrams.TASKS)
-    args.out.write_text(text + "\n")
+    write_text_atomic(args.out, text + "\n")
     print(f"wrote {args.out}")
 
 

@@ -58,24 +58,33 @@ class ShiftedView:
 
     def __init__(self, policy, shift: Shift, seed: int) -> None:
         self.policy, self.shift = policy, shift
-        self.rng = np.random.default_rng(seed)
-        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (camera's, shifted)
+        # Its own stream: the noise never moves the targets, which ``seed`` draws too.
+        self.rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
+        # The last camera frame, its shifted image, and which of the action step and the
+        # encoder's estimate have seen it.
+        self._frame: np.ndarray | None = None
+        self._shifted: np.ndarray | None = None
+        self._used: set[str] = set()
 
-    def _seen(self, observation: dict) -> dict:
+    def _seen(self, observation: dict, user: str) -> dict:
+        """The shifted image, drawn once per camera frame: the action step and the encoder's
+        estimate of one control step see the same noise, the next step new noise."""
         grey = observation["image"]
-        if self._last is None or not np.array_equal(self._last[0], grey):
-            self._last = (grey.copy(), self.shift.image(grey, self.rng))
-        return {**observation, "image": self._last[1]}
+        if self._frame is None or user in self._used or not np.array_equal(self._frame, grey):
+            self._frame, self._used = grey.copy(), set()
+            self._shifted = self.shift.image(grey, self.rng)
+        self._used.add(user)
+        return {**observation, "image": self._shifted}
 
     def __call__(self, observation: dict) -> np.ndarray:
-        return self.policy(self._seen(observation))
+        return self.policy(self._seen(observation, "action"))
 
     @property
     def estimates_target(self) -> bool:
         return self.policy.estimates_target
 
     def predict_target(self, observation: dict) -> np.ndarray:
-        return self.policy.predict_target(self._seen(observation))
+        return self.policy.predict_target(self._seen(observation, "target"))
 
 
 def _model_choice(text: str) -> str:
@@ -184,15 +193,17 @@ def evaluate(
     from models import variant
     from training.files import atomic_path
     from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
-    from training.runs.folder import RunFolder
+    from training.runs.folder import RunFolder, same_arm
     from training.settings.config import ENV_PRESET
 
     run = RunFolder(run_dir)
     config = run.config
+    other_arm = False
     if env is not None:
         if target_from is not None:
             raise ValueError("--env and --target-from: one at a time")
         task = task_config(env, ENV_PRESET[config.preset])
+        other_arm = not same_arm(config.task, task)
         config = dataclasses.replace(config, env=str(env), task=task)
     images = variant(config.model).uses_images
     path = model_path(run, which)
@@ -200,7 +211,7 @@ def evaluate(
     spec = reach.observation_spec(images)
     policy, step = load_policy(
         path, config, spec.observation_space(), spec.action_space(), reach.graph,
-        other_arm=env is not None,
+        other_arm=other_arm,
     )  # fmt: skip
     print(f"model: {path} (step {step:,})", flush=True)
     policy = DeterministicPolicy(policy)

@@ -84,6 +84,8 @@ def parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace):
     overrides = {key: getattr(args, key) for key in SETTINGS if getattr(args, key) is not None}
+    if "init_from" in overrides:  # as the folder it names, from wherever a resume runs
+        overrides["init_from"] = str(Path(overrides["init_from"]).resolve())
     if args.steps is not None:
         overrides["steps"] = args.steps
     if args.no_input_models:

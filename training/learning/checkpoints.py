@@ -119,9 +119,10 @@ def _load_state(module: th.nn.Module, state: dict, path: Path, what: str) -> Non
 
 
 def _policy_state(params: dict, policy: ReachPolicy) -> dict:
-    """A zip's policy tensors, with the graph's buffers (its normalised adjacency) of the arm
-    ``policy`` acts on instead of the file's."""
-    return {**params.get("policy", {}), **dict(policy.named_buffers(remove_duplicate=False))}
+    """A zip's policy tensors, with the normalised adjacency of the arm ``policy`` acts on
+    instead of the file's (the one buffer that depends on the arm)."""
+    own = policy.named_buffers(remove_duplicate=False)
+    return {**params.get("policy", {}), **{k: v for k, v in own if k.endswith(".a_hat")}}
 
 
 def load_policy(

@@ -153,7 +153,8 @@ def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
             raise PolicyDiverged(
                 "the policy's weights are no longer finite after its update at step "
                 f"{model.policy_diverged_at:,}: nothing of it was saved (the checkpoints hold "
-                "finite weights); a smaller ppo.learning_rate or ppo.max_grad_norm may help"
+                "finite weights). A resume repeats that update; start a new run with a smaller "
+                "ppo.learning_rate or ppo.max_grad_norm"
             )
         if not model.encoder_diverged:
             save_checkpoint(model, env, run, stop.rollout_start_rng if cut else None)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from filelock import FileLock, Timeout
 
-from diagrams.config import is_plain_name
+from diagrams.config import TaskConfig, is_plain_name
 from models.variants import variant
 from training.files import read_record, write_text_atomic
 from training.settings.config import TrainConfig
@@ -272,18 +272,31 @@ def is_step(text: str) -> bool:
     return text.isascii() and text.isdigit()
 
 
+def same_arm(a: TaskConfig, b: TaskConfig) -> bool:
+    """Whether two tasks control the same arm: the same robot and the same held joints."""
+    return (a.robot_sdf, a.held_joints) == (b.robot_sdf, b.held_joints)
+
+
 def init_source(config: TrainConfig) -> RunFolder:
-    """The run folder ``config.init_from`` names, checked: the same model, a best model, and
-    the same arm unless the model is an ``any_arm`` one (a ValueError says which fails)."""
+    """The run folder ``config.init_from`` names, checked before anything is written: the same
+    model and options, a best model, and the same arm unless the model is an ``any_arm`` one
+    (a ValueError says which fails)."""
     source = RunFolder(config.init_from)
     where = f"--init-from {source.path}"
-    if source.config.model != config.model:
-        raise ValueError(f"{where} is a {source.config.model!r} run, not {config.model!r}")
+    ours, theirs = config, source.config
+    for name in ("model", "input_models", "node_actions"):
+        if getattr(theirs, name) != getattr(ours, name):
+            raise ValueError(
+                f"{where} has {name} {getattr(theirs, name)!r}, this run {getattr(ours, name)!r}"
+            )
+    if theirs.encoder.objective != ours.encoder.objective:
+        objectives = f"{theirs.encoder.objective!r}, this run's {ours.encoder.objective!r}"
+        raise ValueError(f"{where}'s encoder predicts {objectives}")
     if not source.best_model.exists():
         raise ValueError(f"{where} has no best model yet")
-    if source.config.task != config.task and not variant(config.model).any_arm:
+    if not same_arm(theirs.task, ours.task) and not variant(ours.model).any_arm:
         raise ValueError(
-            f"{where} was trained on {source.config.task.name}: model {config.model!r} is "
+            f"{where} was trained on another arm ({theirs.task.name}): model {ours.model!r} is "
             "sized by its arm's joint count (only the *-any-arm models are not)"
         )
     return source
