@@ -70,8 +70,14 @@ class ReachDiagram:
 
 
 def _load(parser: Parser, name: str) -> ModelInstanceIndex:
-    """Load one SDF model, with errors that name the file."""
+    """Load one SDF model, with errors that name the file. A ``package://`` URI is refused:
+    Drake would fetch it (a downloader subprocess, the network, a cache in the home folder)."""
     path: Path = sdf.path(name)
+    if path.is_file() and "package://" in path.read_text(errors="replace"):
+        raise ValueError(
+            f"SDF file {path} names a package:// URI, which Drake resolves by downloading: "
+            "ship the files it names and refer to them by relative paths"
+        )
     try:
         (instance,) = parser.AddModels(str(path))
     except (RuntimeError, ValueError) as error:
@@ -126,6 +132,12 @@ def build_reach_diagram(config: TaskConfig, camera: bool = True) -> ReachDiagram
     ]
     if unactuated:
         raise ValueError(f"{config.robot_sdf}: joints without actuators: {unactuated}")
+    unlimited = [j.name() for j in controlled if not np.isfinite(j.velocity_upper_limits()).all()]
+    if unlimited:  # an action in [-1, 1] commands that fraction of the joint's limit
+        raise ValueError(
+            f"SDF file {sdf.path(config.robot_sdf)}: joints without a velocity limit, which "
+            f"scales their commands: {unlimited} (give each a <velocity> limit)"
+        )
 
     controller = builder.AddNamedSystem(
         "velocity_controller",

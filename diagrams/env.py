@@ -8,7 +8,7 @@ observation with an image, ``info``, and truncation kept apart from termination.
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +19,19 @@ from diagrams.config import TaskConfig, task_config
 from diagrams.kinematic_graph import KinematicGraph
 from diagrams.observations import OBSERVED, OUTCOME
 from diagrams.task import sample_target
+
+
+def given_target(target: Any, config: TaskConfig) -> np.ndarray:
+    """``reset(options={"target": ...})``'s target, checked: two finite numbers within ten
+    times the task's target radius (a far or non-finite one stops Drake with an assertion)."""
+    try:
+        xy = np.array(target, dtype=float).reshape(2)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"options['target'] must be two numbers (x, y), got {target!r}") from error
+    limit = 10 * max(abs(r) for r in config.target_radius)
+    if not np.all(np.isfinite(xy)) or np.abs(xy).max() > limit:
+        raise ValueError(f"options['target'] must be finite and within {limit:g} m, got {target!r}")
+    return xy
 
 
 class ReachEnv(gym.Env):
@@ -87,7 +100,7 @@ class ReachEnv(gym.Env):
             raise RuntimeError("reset() on a closed ReachEnv")
         super().reset(seed=seed)
         if options and "target" in options:  # a given target (x, y), e.g. to replay an episode
-            self._target = np.array(options["target"], dtype=float).reshape(2)
+            self._target = given_target(options["target"], self.config)
         else:
             self._target = sample_target(self.config, self.np_random)
         self.reach_diagram.start_episode(self._context, self._initial_context, self._target)

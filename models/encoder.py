@@ -7,7 +7,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from models.objectives import DEFAULT_OBJECTIVE, Objective, objective
-from models.variants import PIXEL_MEAN, PIXEL_STD
+from models.variants import IMAGE_SIZE, PIXEL_MEAN, PIXEL_STD
 
 IMAGE_FEATURES = 128  # m, the image feature vector's size
 LOSS_FUNCTIONS = {"mse": F.mse_loss}
@@ -28,7 +28,7 @@ class ImageEncoder(nn.Module):
 
     def __init__(
         self,
-        image_size: int = 100,
+        image_size: int = IMAGE_SIZE[0],
         features: int = IMAGE_FEATURES,
         pixel_mean: float = PIXEL_MEAN,
         pixel_std: float = PIXEL_STD,

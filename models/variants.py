@@ -16,6 +16,8 @@ from models.objectives import DEFAULT_OBJECTIVE, objective
 GLOBAL_INPUTS = ("image", "target")
 ACTORS = ("gcn", "mlp")
 NODE_ACTIONS = ("pooled", "shared", "dedicated")
+# The image the encoder takes, (width, height) in pixels: its layers' sizes follow from it.
+IMAGE_SIZE = (100, 100)
 # The encoder's input normalisation, (grey / 255 - mean) / std, when none is given: the
 # authors' 2D statistics (a task's camera gives its own).
 PIXEL_MEAN, PIXEL_STD = 0.885, 0.14

@@ -274,3 +274,14 @@ def test_step_after_the_episode_ended_or_after_close_raises():
     env.close()
     with pytest.raises(RuntimeError, match="closed"):
         env.step(np.zeros(2, np.float32))
+
+
+@pytest.mark.parametrize("target", [(np.nan, 0.0), (1e308, 0.0), (0.1,), "far", None])
+def test_a_given_target_that_is_not_two_finite_numbers_in_reach_is_refused(target):
+    """Regression: a NaN target stopped the process (Drake's assertion: SystemExit) and a
+    1e308 one gave an infinite observation."""
+    env = diagrams.ReachEnv("planar", camera=False)
+    with pytest.raises(ValueError, match=r"options\['target'\] must be"):
+        env.reset(options={"target": target})
+    env.reset(options={"target": (0.5, -0.2)})  # a good one still works
+    env.close()

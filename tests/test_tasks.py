@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 import shutil
 
 import gymnasium as gym
@@ -11,7 +12,7 @@ import pytest
 import diagrams
 import sdf
 from diagrams.builder import build_reach_diagram
-from tests.helpers import cli_run_dir, tiny_args
+from tests.helpers import ROOT, cli_run_dir, tiny_args
 from training.evaluate import main as evaluate_main
 from training.runs.folder import RunFolder
 from training.train import main as train_main
@@ -181,3 +182,28 @@ def test_task_inheritance_errors_name_the_files(tmp_path):
     one.write_text('inherits = "nowhere"\n')
     with pytest.raises(ValueError, match=r"one\.task\.toml: inherits 'nowhere'.*planar"):
         diagrams.task_config(one)
+
+
+def _arm_copy(tmp_path, edit) -> str:
+    """A task file whose robot is planar_2link.sdf with ``edit`` applied to its text."""
+    sdf_text = (ROOT / "sdf" / "planar_2link.sdf").read_text()
+    (tmp_path / "arm.sdf").write_text(edit(sdf_text))
+    (tmp_path / "arm.task.toml").write_text('inherits = "planar"\nrobot_sdf = "arm.sdf"\n')
+    return str(tmp_path / "arm.task.toml")
+
+
+def test_an_arm_without_velocity_limits_is_refused_at_build(tmp_path):
+    """Regression: every step then ended with sim_error (its commands are scaled by the
+    limits), and training "finished" with 1-step episodes."""
+    task = _arm_copy(tmp_path, lambda t: re.sub(r"<velocity>[^<]*</velocity>", "", t))
+    with pytest.raises(
+        ValueError, match=r"joints without a velocity limit.*\['joint1', 'joint2'\]"
+    ):
+        build_reach_diagram(diagrams.task_config(task), camera=False)
+
+
+def test_a_package_uri_is_refused_before_drake_would_download_it(tmp_path):
+    include = "<include><uri>package://drake_models/x.sdf</uri></include>"
+    task = _arm_copy(tmp_path, lambda t: t.replace("</model>", include + "</model>"))
+    with pytest.raises(ValueError, match="names a package:// URI"):
+        build_reach_diagram(diagrams.task_config(task), camera=False)

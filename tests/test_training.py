@@ -761,7 +761,10 @@ def test_bad_settings_name_the_key(capsys, item, message):
      (["--set", "gamma=2"], "ppo.gamma must be in (0, 1], got 2.0"),
      (["--set", "gae_lambda=nan"], "ppo.gae_lambda must be in [0, 1], got nan"),
      (["--set", "clip_range=-1"], "ppo.clip_range must be in (0, inf)"),
-     (["--set", "ent_coef=inf"], "ppo.ent_coef must be in [0, inf), got inf")],
+     (["--set", "ent_coef=inf"], "ppo.ent_coef must be in [0, inf), got inf"),
+     (["--set", "device=evil"], "device must be cpu, cuda, cuda:N or mps, got 'evil'"),
+     (["--set", "update_threads=-1"], "update_threads must be 1 or more, got -1"),
+     (["--set", "eval_seed=-1"], "eval_seed must be 0 or more, got -1")],
 )  # fmt: skip
 def test_impossible_settings_are_refused_before_anything_is_written(
     tmp_path, capsys, args, message
@@ -769,6 +772,17 @@ def test_impossible_settings_are_refused_before_anything_is_written(
     assert main([*args, "--out", str(tmp_path)]) == 2
     assert message in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_an_image_model_on_a_camera_of_another_size_is_refused_at_once(tmp_path, capsys):
+    """Regression: a traceback from the encoder's first layer, after the folder was made."""
+    task = tmp_path / "small.task.toml"
+    task.write_text('inherits = "planar"\n[camera]\nwidth_px = 64\nheight_px = 64\n')
+    assert main(["--env", str(task), "--model", "cnn-gn", "--out", str(tmp_path / "r")]) == 2
+    assert (
+        "'cnn-gn' sees 100x100 images; task small's camera gives 64x64" in capsys.readouterr().err
+    )
+    assert not (tmp_path / "r").exists()
 
 
 def test_a_batch_that_does_not_divide_the_rollout_is_one_line(tmp_path, capsys):

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from typing import Any
 from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_config
 from diagrams.config import parse_settings as parse_task_settings
 from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
-from models.variants import PolicyOptions, check_ablations, variant
+from models.variants import IMAGE_SIZE, PolicyOptions, check_ablations, variant
 from training.files import read_record
 from training.settings.trial import (
     AXIS,
@@ -162,8 +163,20 @@ class TrainConfig:
         _at_least_one(self, "steps", "n_envs", "eval_every", "eval_episodes", "checkpoint_every")
         if self.workers is not None and self.workers < 0:
             raise ValueError(f"workers must be 0 (in-process) or more, got {self.workers}")
+        if self.update_threads is not None and self.update_threads < 1:
+            raise ValueError(f"update_threads must be 1 or more, got {self.update_threads}")
+        if self.eval_seed < 0:
+            raise ValueError(f"eval_seed must be 0 or more, got {self.eval_seed}")
+        if not re.fullmatch(r"cpu|cuda(:\d+)?|mps", self.device):
+            raise ValueError(f"device must be cpu, cuda, cuda:N or mps, got {self.device!r}")
         if self.task is None:
             object.__setattr__(self, "task", task_config(self.env, ENV_PRESET[self.preset]))
+        camera = self.task.camera
+        if self.camera and (camera.width_px, camera.height_px) != IMAGE_SIZE:
+            raise ValueError(
+                f"model {self.model!r} sees {IMAGE_SIZE[0]}x{IMAGE_SIZE[1]} images; task "
+                f"{self.task.name}'s camera gives {camera.width_px}x{camera.height_px}"
+            )
 
     def policy_kwargs(self, graph: Any) -> dict:
         """The policy's ``policy_kwargs`` for this run, on the env's kinematic graph."""
