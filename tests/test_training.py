@@ -1046,3 +1046,17 @@ def test_an_init_source_must_match_the_model_its_options_and_the_arm(tiny_run):
         init_source(tiny_config(model="gn", init_from=source))
     with pytest.raises(ValueError, match=r"another arm \(planar\): model 'mlp' is sized by"):
         init_source(tiny_config(env="planar3", init_from=source))
+
+
+def test_a_folder_left_by_a_creation_killed_before_its_config_is_made_anew(tmp_path):
+    """Regression: a folder holding only a temp file (a kill while config.json was written)
+    was "a run folder that exists" to train, and not one to --resume: stuck for both."""
+    config = tiny_config()
+    left = tmp_path / config.name
+    left.mkdir()
+    (left / ".config.abc123.tmp.json").write_text('{"half": ')
+    run = RunFolder.create(config, tmp_path)
+    assert run.config == config and sorted(p.name for p in left.iterdir()) == [
+        ".lock", "config.json"]  # fmt: skip
+    with pytest.raises(FileExistsError, match="exists: continue it with --resume"):
+        RunFolder.create(config, tmp_path)

@@ -34,6 +34,7 @@ from training.files import read_record, write_text_atomic
 from training.settings.config import TrainConfig
 
 CONFIG = "config.json"
+TEMPORARY = ".*.tmp*"  # the names training.files.atomic_path writes to before renaming
 ABANDONED = "abandoned.json"
 # abandoned.json's keys and their JSON types (a NaN loss is null).
 ABANDONED_KEYS = {
@@ -99,13 +100,26 @@ class RunFolder:
                 "control characters; a task file's name becomes part of it)"
             )
         path = Path(out) / name
-        if path.exists() and any(path.iterdir()):
-            raise FileExistsError(
-                f"run folder {path} exists: continue it with --resume {path}, "
-                "or choose another --name or --out"
-            )
+        exists = FileExistsError(
+            f"run folder {path} exists: continue it with --resume {path}, "
+            "or choose another --name or --out"
+        )
         path.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path / CONFIG, config.to_json())
+        lock = FileLock(path / ".lock", blocking=False)
+        try:
+            lock.acquire()
+        except Timeout:
+            raise exists from None
+        try:
+            # Only a lock and temporary files (a creation killed before config.json) is new.
+            if any(p.name != ".lock" and not _temporary(p) for p in path.iterdir()):
+                raise exists
+            for tmp in path.iterdir():
+                if _temporary(tmp):
+                    tmp.unlink()
+            write_text_atomic(path / CONFIG, config.to_json())
+        finally:
+            lock.release()
         return cls(path)
 
     def __repr__(self) -> str:
@@ -139,7 +153,7 @@ class RunFolder:
                         f"{self.path / name} is a symbolic link: refusing to write through it "
                         "(make it a plain folder)"
                     )
-            for tmp in self.path.rglob(".*.tmp*"):
+            for tmp in self.path.rglob(TEMPORARY):
                 tmp.unlink(missing_ok=True)
             yield
         finally:
@@ -300,3 +314,7 @@ def init_source(config: TrainConfig) -> RunFolder:
             "sized by its arm's joint count (only the *-any-arm models are not)"
         )
     return source
+
+
+def _temporary(path: Path) -> bool:
+    return path.is_file() and not path.is_symlink() and path.match(TEMPORARY)
