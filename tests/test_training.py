@@ -1060,3 +1060,18 @@ def test_a_folder_left_by_a_creation_killed_before_its_config_is_made_anew(tmp_p
         ".lock", "config.json"]  # fmt: skip
     with pytest.raises(FileExistsError, match="exists: continue it with --resume"):
         RunFolder.create(config, tmp_path)
+
+
+@pytest.mark.slow
+def test_a_checkpoint_of_another_step_or_model_is_skipped_for_the_one_before(tmp_path, capsys):
+    """Regression: a checkpoint that reads but is not this run's (another model) stopped the
+    resume instead of falling back, and one whose step was not its name's (-1,024) resumed
+    "from step -1,024" and wiped eval.csv."""
+    run = trained_run(tmp_path, steps=768, checkpoint_every=256)
+    shutil.copy(run.checkpoint_path(256), run.checkpoint_path(768))  # holds step 256
+    assert latest_checkpoint(run) == run.checkpoint_path(512)
+    assert "skipping checkpoint step_000000768.zip: it holds step 256" in capsys.readouterr().err
+    gn = trained_run(tmp_path / "gn", model="gn", steps=256, checkpoint_every=256)
+    shutil.copy(gn.checkpoint_path(256), run.checkpoint_path(512))
+    assert latest_checkpoint(run) == run.checkpoint_path(256)
+    assert "is a 'gn' model, the run 'mlp'" in capsys.readouterr().err

@@ -181,11 +181,15 @@ def load_model(path: Path, config: TrainConfig, env: VecEnv) -> EncoderPPO:
 
 
 def latest_checkpoint(run: RunFolder, n_envs: int | None = None) -> Path | None:
-    """The newest intact checkpoint: one whose zip and RNG file both read (with ``n_envs`` env
-    states, if given). Skipped ones are reported on stderr, never passed over silently."""
-    for _, path in run.checkpoints():
+    """The newest intact checkpoint: one whose zip and RNG file both read, of the run's model,
+    whose step is its name's (with ``n_envs`` env states, if given). Skipped ones are reported
+    on stderr, never passed over silently."""
+    for step, path in run.checkpoints():
         try:
-            _read_zip(path)
+            data, _ = _read_zip(path)
+            _check_variant(path, data, run.config)
+            if _step_of(path, data) != step:
+                raise ValueError(f"it holds step {_step_of(path, data):,}, its name {step:,}")
             states = read_rng(run, path)
             if n_envs is not None and len(states["envs"]) != n_envs:
                 raise ValueError(f"it has {len(states['envs'])} envs, this run {n_envs}")
