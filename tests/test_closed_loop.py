@@ -258,3 +258,23 @@ def test_an_any_arm_policy_acts_on_an_arm_it_never_saw(tmp_path, capsys, tiny_ru
     assert "on iiwa: its joints' features differ" in capsys.readouterr().err
     assert main([str(tiny_run().path), "--episodes", "1", "--env", "planar4"]) == 2
     assert "'mlp' cannot act on another arm" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_video_is_written_frame_by_frame_and_episodes_keep_no_frames(trained_run, tmp_path):
+    """Regression: every frame of the video (800x400 RGB) and every episode's camera frames
+    stayed in memory until the end: 2.0 GB at peak for 5 planar episodes."""
+    import tracemalloc
+
+    import imageio.v2 as imageio
+
+    video, export = tmp_path / "v.mp4", tmp_path / "t.parquet"
+    tracemalloc.start()
+    summary = evaluate(trained_run, 3, video=video, video_episodes=2, export=export, progress=False)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    steps = pq.read_table(export).to_pandas().groupby("episode").size().tolist()
+    assert summary["episodes"] == 3 and len(steps) == 3
+    with imageio.get_reader(video, format="FFMPEG") as reader:
+        assert reader.count_frames() == steps[0] + steps[1] + 2  # views at t_0 .. t_K
+    assert peak < 250 * 2**20, f"{peak / 2**20:.0f} MiB"  # before: one 960 KB frame a step

@@ -11,6 +11,7 @@ The Parquet schema is documented in docs/trajectories.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
 from pathlib import Path
@@ -178,7 +179,7 @@ def evaluate(
     ``target_from``, a state policy acts on that image run's encoder's estimate of the target;
     with ``env`` (a task or a task file), on that arm instead of its own: zero-shot; with
     ``shift``, an image policy sees its scene under that visual shift (the same targets)."""
-    import imageio.v3 as iio
+    import imageio.v2 as imageio
     import pyarrow.parquet as pq
 
     # Before any rendering: with a CUDA build of torch, importing triton after VTK has rendered
@@ -257,24 +258,29 @@ def evaluate(
     )
     rng = np.random.default_rng(seed)
     results = []
-    frames = []
-    for i in tqdm(range(episodes), desc="episodes", disable=not progress, unit="episode"):
-        if visualizer is not None:
-            visualizer.StartRecording()
-        episode = loop.run(sample_target(loop.config, rng))
-        results.append(episode)
-        if video is not None and i < video_episodes:
-            greys = episode.grey_frames or [None] * len(episode.frames)
-            frames += [video_frame(c, g) for c, g in zip(episode.frames, greys, strict=True)]
-        if visualizer is not None:
-            visualizer.StopRecording()
-            visualizer.PublishRecording()
-    if export is not None:
-        with atomic_path(export) as tmp:
-            pq.write_table(trajectory_table(results), tmp)
-    if video is not None:
-        with atomic_path(video) as tmp:
-            iio.imwrite(tmp, np.stack(frames), fps=round(1 / loop.config.control_period))
+    with contextlib.ExitStack() as files:
+        # Opened first, so that an unwritable destination fails before any episode runs.
+        export_tmp = files.enter_context(atomic_path(export)) if export is not None else None
+        writer = None
+        if video is not None:
+            fps = round(1 / loop.config.control_period)
+            video_tmp = files.enter_context(atomic_path(video))
+            # Frame by frame: the whole video never sits in memory (5 episodes: about 1.4 GB).
+            writer = files.enter_context(imageio.get_writer(video_tmp, format="FFMPEG", fps=fps))
+        for i in tqdm(range(episodes), desc="episodes", disable=not progress, unit="episode"):
+            if visualizer is not None:
+                visualizer.StartRecording()
+            episode = loop.run(sample_target(loop.config, rng))
+            if writer is not None and i < video_episodes:
+                greys = episode.grey_frames or [None] * len(episode.frames)
+                for colour, grey in zip(episode.frames, greys, strict=True):
+                    writer.append_data(video_frame(colour, grey))
+            results.append(dataclasses.replace(episode, frames=None, grey_frames=None))
+            if visualizer is not None:
+                visualizer.StopRecording()
+                visualizer.PublishRecording()
+        if export_tmp is not None:
+            pq.write_table(trajectory_table(results), export_tmp)
     summary = {
         "task": config.task.name,
         "shift": None if shift is None else shift.name,
