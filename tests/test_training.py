@@ -1075,3 +1075,16 @@ def test_a_checkpoint_of_another_step_or_model_is_skipped_for_the_one_before(tmp
     shutil.copy(gn.checkpoint_path(256), run.checkpoint_path(512))
     assert latest_checkpoint(run) == run.checkpoint_path(256)
     assert "is a 'gn' model, the run 'mlp'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_env_workers_of_a_killed_run_exit_quietly(tmp_path):
+    """Regression: after a SIGKILL of the main process its env workers printed a
+    ConnectionResetError traceback each."""
+    args = ["--env", "planar", "--model", "mlp", "--out", str(tmp_path)]
+    args += tiny_args(steps=100_000, checkpoint_every=256, workers=2)
+    process = train_process(*args)
+    _wait_for_checkpoint(process, cli_run_dir(tmp_path, *args), 256)
+    process.kill()  # the main process only: its workers see their pipes close
+    output, _ = process.communicate(timeout=60)  # until every worker has let go of stdout
+    assert "Traceback" not in output and "Error" not in output, output

@@ -32,6 +32,10 @@ class WorkerError:
         self.text = text
 
 
+# A pipe whose other end is gone (a worker, or the main process) says so in one of these ways.
+_DEAD = (BrokenPipeError, ConnectionResetError, EOFError)
+
+
 def _worker(remote, parent_remote, env_fns: CloudpickleWrapper) -> None:
     # The main process handles Ctrl-C and SIGTERM (sent to the whole group by Slurm, systemd or
     # timeout) and checkpoints; a worker that died of them would take the envs with it.
@@ -42,14 +46,17 @@ def _worker(remote, parent_remote, env_fns: CloudpickleWrapper) -> None:
     while True:
         try:
             command, data = remote.recv()
-        except EOFError:  # the main process is gone (killed): nothing left to serve
-            envs.close()
-            return
-        try:
             if _serve(remote, envs, command, data):
                 return
+        except _DEAD:  # the main process is gone (killed): nothing left to serve, quietly
+            envs.close()
+            return
         except Exception:  # the env's error goes to the main process, which raises it
-            remote.send(WorkerError(traceback.format_exc()))
+            try:
+                remote.send(WorkerError(traceback.format_exc()))
+            except _DEAD:
+                envs.close()
+                return
 
 
 def _serve(remote, envs: DummyVecEnv, command: str, data: Any) -> bool:
@@ -76,10 +83,6 @@ def _serve(remote, envs: DummyVecEnv, command: str, data: Any) -> bool:
             remote.close()
         return True
     return False
-
-
-# A worker that is gone: its pipe says so in one of these ways.
-_DEAD = (BrokenPipeError, ConnectionResetError, EOFError)
 
 
 class MultiEnvVecEnv(VecEnv):
