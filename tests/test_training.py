@@ -671,6 +671,8 @@ def test_corrupt_latest_checkpoint_falls_back_and_says_so(tmp_path, capsys):
     RunFolder.rng_path(found).unlink()  # a missing RNG file is not passed over silently
     latest_checkpoint(run)
     assert "missing or corrupt RNG states" in capsys.readouterr().err
+    train(run, resume=True, steps=640)  # a new budget: the skips are named once, not twice
+    assert capsys.readouterr().err.count(f"skipping checkpoint {newest.name}") == 1
 
 
 @pytest.mark.slow

@@ -72,8 +72,9 @@ def train(
                 f"{run.path} was abandoned: {abandoned['reason']}; train another seed (a grid "
                 f"does), or remove {run.path / ABANDONED} to train it on"
             )
+        # Looked for once: a skipped (corrupt) checkpoint is named once.
+        checkpoint = latest_checkpoint(run, run.config.n_envs) if resume else None
         if steps is not None and steps != run.config.steps:
-            checkpoint = latest_checkpoint(run, run.config.n_envs)
             newest = model_step(checkpoint) if checkpoint is not None else 0
             if planned_steps(steps, run.config.rollout) < newest:
                 raise ValueError(
@@ -83,20 +84,21 @@ def train(
             say(f"budget: {run.config.steps:,} -> {steps:,} steps")
             run.set_config(run.config.replace(steps=steps))
             run.final_model.unlink(missing_ok=True)  # not finished at the new budget
-        return _train(run, resume, callbacks)
+        return _train(run, resume, checkpoint, callbacks)
 
 
 class PolicyDiverged(ValueError):
     """A PPO update left the policy's weights not finite: its settings are at fault."""
 
 
-def _train(run: RunFolder, resume: bool, extra: Sequence[BaseCallback]) -> dict:
+def _train(
+    run: RunFolder, resume: bool, checkpoint: Path | None, extra: Sequence[BaseCallback]
+) -> dict:
     config = run.config
     say(
         f"run {run.path}: {config.task.name} {config.model}, preset {config.preset}, "
         f"seed {config.seed}, {config.n_envs} envs"
     )
-    checkpoint = latest_checkpoint(run, config.n_envs) if resume else None
     monitor = run.monitor_file()  # kept as named: SB3's writer holds the real path instead
     env = VecMonitor(
         make_vec_env(config, config.n_envs), filename=str(monitor), info_keywords=("is_success",)
