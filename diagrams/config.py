@@ -33,6 +33,7 @@ TARGET_SAMPLERS = ("disc-uniform-area", "signed-radius", "annulus")
 BASE_PRESET = "paper"
 MAX_EPISODE_STEPS = 100_000
 MAX_PLANT_STEPS_PER_CONTROL = 1_000
+MAX_TARGET_RADIUS = 100.0  # m: far beyond any arm's reach, short of what overflows a pose
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,14 @@ class TaskConfig:
             raise ValueError(
                 f"unknown target_sampler {self.target_sampler!r}; "
                 f"valid: {', '.join(TARGET_SAMPLERS)}"
+            )
+        low, high = self.target_radius
+        lowest = -MAX_TARGET_RADIUS if self.target_sampler == "signed-radius" else 0.0
+        if not (lowest <= low <= high <= MAX_TARGET_RADIUS and high > 0):
+            raise ValueError(
+                f"target_radius must be [low, high] with {lowest:g} <= low <= high <= "
+                f"{MAX_TARGET_RADIUS:g} m and high > 0 (target_sampler {self.target_sampler}); "
+                f"got {list(self.target_radius)}"
             )
         _positive(self, "control_period", "plant_time_step", "velocity_gain", "max_steps")
         _positive(self, "success_distance", "target_scale", "angle_scale")
@@ -380,7 +389,7 @@ def _load(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 def _read(path: Path) -> dict:
     try:
         return tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as error:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
         raise ValueError(f"cannot read task file {path}: {error}") from error
 
 

@@ -130,6 +130,15 @@ def test_task_file_errors_name_the_file(tmp_path):
         diagrams.task_config("planar", plant_time_step=2e-8)
     with pytest.raises(ValueError, match="got max_steps 9,223,372,036,854,775,807"):
         diagrams.task_config("planar", max_steps=2**63 - 1)
+    # Regressions: a reversed radius failed in NumPy ("high - low < 0"), an inf or 1e9 one
+    # later; a file that is not UTF-8 gave a decode error without the file's name.
+    for radius in ("[1.0, 0.5]", "[0.0, inf]", "[0.0, 1e9]", "[-0.5, 1.0]"):
+        bad.write_text(f'inherits = "planar"\ntarget_radius = {radius}\n')
+        with pytest.raises(ValueError, match=r"bad\.task\.toml.*target_radius must be"):
+            diagrams.task_config(bad)
+    bad.write_bytes(b'inherits = "planar"\nname = "\xff"\n')
+    with pytest.raises(ValueError, match=r"cannot read task file .*bad\.task\.toml"):
+        diagrams.task_config(bad)
 
 
 def test_a_task_file_inherits_its_base_and_its_presets(tmp_path):
