@@ -723,12 +723,27 @@ def test_eval_log_with_a_cut_off_or_empty_file(capsys, tiny_run):
     assert rows(run.eval_log)[0].keys() >= {"step", "mean_return"}  # with its header
 
 
-def test_temporary_files_of_a_killed_write_are_cleaned(tiny_run):
+def test_temporary_files_of_a_killed_write_are_cleaned_and_a_live_ones_kept(tiny_run):
+    """Regression: taking the lock also deleted the live temporary file of another process
+    writing into the folder (an ``evaluate --export`` while ``--resume`` started)."""
     run = tiny_run()
-    stale = run.checkpoint_dir / ".step_000000256.123.tmp.zip"
-    stale.write_bytes(b"half")
-    with run.lock():
-        assert not stale.exists()
+    dead = _dead_pid()
+    left = run.checkpoint_dir / f".step_000000256.{dead}.x1y2z3.tmp.zip"  # its writer is gone
+    old = run.checkpoint_dir / ".step_000000256.123.tmp.zip"  # names no writer
+    with atomic_path(run.path / "trajectories.parquet") as live:  # this process: alive
+        for path in (left, old):
+            path.write_bytes(b"half")
+        with run.lock():
+            assert not left.exists() and not old.exists()
+            assert live.exists()
+
+
+def _dead_pid() -> int:
+    """The PID of a process that has ended."""
+    child = multiprocessing.get_context("spawn").Process(target=int)
+    child.start()
+    child.join()
+    return child.pid
 
 
 # Bad input and atomic writes.

@@ -8,6 +8,7 @@ memory.
 from __future__ import annotations
 
 import os
+import re
 import stat
 import tempfile
 from collections.abc import Iterator
@@ -24,9 +25,10 @@ def atomic_path(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` once written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    # mkstemp creates the name exclusively: a planted symlink cannot redirect the write.
+    # mkstemp creates the name exclusively: a planted symlink cannot redirect the write. The
+    # writer's PID in the name tells a live write from a killed one's leftover (``stale``).
     handle, name = tempfile.mkstemp(
-        prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}", dir=path.parent
+        prefix=f".{path.stem}.{os.getpid()}.", suffix=f".tmp{path.suffix}", dir=path.parent
     )
     os.close(handle)
     tmp = Path(name)
@@ -38,6 +40,27 @@ def atomic_path(path: Path) -> Iterator[Path]:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+TEMPORARY = ".*.tmp*"  # the names atomic_path writes to before renaming
+_WRITER = re.compile(r"\.(\d+)\.[^.]+\.tmp")  # .STEM.PID.RANDOM.tmpSUFFIX
+
+
+def stale(path: Path) -> bool:
+    """Whether ``path`` is a temporary file of ``atomic_path`` whose writer is gone (killed):
+    one of a live process's (another ``evaluate --export`` into the folder) is not."""
+    if not path.is_file() or path.is_symlink() or not path.match(TEMPORARY):
+        return False
+    found = _WRITER.search(path.name)
+    if found is None:
+        return True  # no writer named: a leftover
+    try:
+        os.kill(int(found.group(1)), 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError):  # another user's live process; not a PID
+        return False
+    return False
 
 
 def _umask() -> int:

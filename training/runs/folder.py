@@ -30,11 +30,10 @@ from filelock import FileLock, Timeout
 
 from diagrams.config import TaskConfig, is_plain_name
 from models.variants import variant
-from training.files import read_record, write_text_atomic
+from training.files import TEMPORARY, read_record, stale, write_text_atomic
 from training.settings.config import TrainConfig
 
 CONFIG = "config.json"
-TEMPORARY = ".*.tmp*"  # the names training.files.atomic_path writes to before renaming
 ABANDONED = "abandoned.json"
 # abandoned.json's keys and their JSON types (a NaN loss is null).
 ABANDONED_KEYS = {
@@ -111,11 +110,11 @@ class RunFolder:
         except Timeout:
             raise exists from None
         try:
-            # Only a lock and temporary files (a creation killed before config.json) is new.
-            if any(p.name != ".lock" and not _temporary(p) for p in path.iterdir()):
+            # Only a lock and leftovers (a creation killed before config.json) is new.
+            if any(p.name != ".lock" and not stale(p) for p in path.iterdir()):
                 raise exists
             for tmp in path.iterdir():
-                if _temporary(tmp):
+                if stale(tmp):
                     tmp.unlink()
             write_text_atomic(path / CONFIG, config.to_json())
         finally:
@@ -154,7 +153,8 @@ class RunFolder:
                         "(make it a plain folder)"
                     )
             for tmp in self.path.rglob(TEMPORARY):
-                tmp.unlink(missing_ok=True)
+                if stale(tmp):
+                    tmp.unlink(missing_ok=True)
             yield
         finally:
             lock.release()
@@ -314,7 +314,3 @@ def init_source(config: TrainConfig) -> RunFolder:
             "sized by its arm's joint count (only the *-any-arm models are not)"
         )
     return source
-
-
-def _temporary(path: Path) -> bool:
-    return path.is_file() and not path.is_symlink() and path.match(TEMPORARY)
