@@ -206,14 +206,12 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
 
 
 def _scalars(folder: Path, tag: str) -> list[tuple[int, float]]:
+    """``tag``'s points as TensorBoard shows the run: its event files read as one stream."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    values = []
-    for events in sorted(folder.glob("events.*")):
-        accumulator = EventAccumulator(str(events))
-        accumulator.Reload()
-        values += [(e.step, e.value) for e in accumulator.Scalars(tag)]
-    return sorted(values)
+    accumulator = EventAccumulator(str(folder))
+    accumulator.Reload()
+    return sorted((e.step, e.value) for e in accumulator.Scalars(tag))
 
 
 @pytest.mark.slow
@@ -1105,3 +1103,17 @@ def test_env_workers_of_a_killed_run_exit_quietly(tmp_path):
     process.kill()  # the main process only: its workers see their pipes close
     output, _ = process.communicate(timeout=60)  # until every worker has let go of stdout
     assert "Traceback" not in output and "Error" not in output, output
+
+
+@pytest.mark.slow
+def test_tensorboard_drops_the_points_of_the_steps_a_resume_discarded(tmp_path):
+    """Regression: a kill after TensorBoard had flushed points past the last checkpoint left
+    them in the curves beside the resumed run's own for the same steps."""
+    run = trained_run(tmp_path, steps=1024, checkpoint_every=256)
+    for step in (768, 1024):  # as if killed after its events reached the disk at 1,024
+        run.checkpoint_path(step).unlink()
+        RunFolder.rng_path(run.checkpoint_path(step)).unlink()
+    run.final_model.unlink()
+    train(run, resume=True)  # from 512 on to 1,024 again
+    logged = [step for step, _ in _scalars(run.tensorboard, "train/learning_rate")]
+    assert logged == sorted(set(logged)) and max(logged) >= 1024, logged

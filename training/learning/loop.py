@@ -16,8 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat, configure
 from stable_baselines3.common.vec_env import VecMonitor
+from torch.utils.tensorboard import SummaryWriter
 
 from training.files import read_record, write_text_atomic
 from training.learning.algorithm import build_model, torch_threads
@@ -87,6 +88,15 @@ def train(
         return _train(run, resume, checkpoint, callbacks)
 
 
+class ResumedTensorBoard(TensorBoardOutputFormat):
+    """SB3's TensorBoard output for a resumed run: its writer tells TensorBoard to drop the
+    earlier sessions' points from ``purge_step`` on, those of the steps the resume discarded."""
+
+    def __init__(self, folder: str, purge_step: int) -> None:  # SB3's own takes no purge_step
+        self.writer = SummaryWriter(log_dir=folder, purge_step=purge_step)
+        self._is_closed = False
+
+
 class PolicyDiverged(ValueError):
     """A PPO update left the policy's weights not finite: its settings are at fault."""
 
@@ -123,7 +133,11 @@ def _train(
         if total != config.steps:
             rollouts = f"whole rollouts of {config.rollout:,}"
             say(f"{config.steps:,} steps asked: {total:,} will run ({rollouts})")
-        model.set_logger(configure(str(run.tensorboard), ["tensorboard"]))
+        folder = str(run.tensorboard)
+        if resume and model.num_timesteps > 0:
+            model.set_logger(Logger(folder, [ResumedTensorBoard(folder, model.num_timesteps)]))
+        else:
+            model.set_logger(configure(folder, ["tensorboard"]))
         evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run, stop=stop)
         if model.num_timesteps >= total:  # trained: finished once evaluated and saved
             if not run.finished:
