@@ -198,9 +198,11 @@ def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
 def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     args = ["--env", "iiwa", "--model", "cnn-gn", "--out", str(tmp_path)]
     process = train_process(*args, *tiny_args(workers=2))
-    time.sleep(2.5)  # importing torch and SB3, starting the env workers
-    process.send_signal(signal.SIGINT)
+    first = process.stdout.readline()  # "run ...": torch and SB3 imported, env workers next
+    assert first.startswith("run "), first
+    process.send_signal(signal.SIGINT)  # while the env workers start (renderers and all)
     output, _ = process.communicate(timeout=60)
+    output = first + output
     assert process.returncode == 128 + signal.SIGINT, output
     assert "Traceback" not in output and "interrupted during start-up" in output, output
 
