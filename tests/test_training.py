@@ -906,15 +906,19 @@ def test_an_existing_run_folder_is_not_overwritten(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_checkpoint_of_another_model_or_env_is_a_clear_error(tmp_path, capsys):
+def test_checkpoint_of_another_model_or_env_is_skipped_or_a_clear_error(tmp_path, capsys):
+    """Another model's checkpoints are named and skipped (none left: the run starts over);
+    one of the same model on another arm does not fit, and says so."""
     gn = trained_run(tmp_path, "gn", model="gn", steps=128, n_envs=2, checkpoint_every=64)
-    for name, config in [("mlp", gn.config.replace(model="mlp")),
-                         ("iiwa", gn.config.replace(env="iiwa"))]:  # fmt: skip
-        run = RunFolder.create(config, tmp_path, name)
-        shutil.copytree(gn.checkpoint_dir, run.checkpoint_dir)
-        assert main(["--resume", str(run.path)]) == 2
-        expected = "is a 'gn' model, the run 'mlp'" if name == "mlp" else "does not fit this run"
-        assert expected in capsys.readouterr().err
+    mlp = RunFolder.create(gn.config.replace(model="mlp"), tmp_path, "mlp")
+    shutil.copytree(gn.checkpoint_dir, mlp.checkpoint_dir)
+    assert main(["--resume", str(mlp.path)]) == 0
+    assert "is a 'gn' model, the run 'mlp'" in capsys.readouterr().err
+    assert RunFolder(mlp.path).finished and model_step(mlp.final_model) == 128
+    iiwa = RunFolder.create(gn.config.replace(env="iiwa"), tmp_path, "iiwa")
+    shutil.copytree(gn.checkpoint_dir, iiwa.checkpoint_dir)
+    assert main(["--resume", str(iiwa.path)]) == 2
+    assert "does not fit this run" in capsys.readouterr().err
 
 
 def test_atomic_path_keeps_the_old_file_when_a_write_fails(tmp_path):
