@@ -17,6 +17,11 @@ import numpy as np
 from diagrams.config import TaskConfig
 
 FLOORS = ("floor.sdf", "floor_plain.sdf", "floor_tiles_wide.sdf")
+# The same floors 5 cm lower, for a scene without one: under a planar arm, not over its base.
+BELOW = {
+    "floor_plain.sdf": "floor_plain_below.sdf",
+    "floor_tiles_wide.sdf": "floor_tiles_below.sdf",
+}
 
 
 def _camera(**changes) -> Callable[[TaskConfig], TaskConfig]:
@@ -40,10 +45,16 @@ def _wider(factor: float) -> Callable[[TaskConfig], TaskConfig]:
     return lambda task: _camera(view_half_width=task.camera.view_half_width * factor)(task)
 
 
+def _has_floor(task: TaskConfig) -> bool:
+    return any(s.rsplit("/", 1)[-1] in FLOORS for s in task.scene_sdfs)
+
+
 def _floor(sdf: str) -> Callable[[TaskConfig], TaskConfig]:
-    """Another floor (or one where the scene has none)."""
+    """Another floor; where the scene has none, one under the arm (``BELOW``)."""
 
     def change(task: TaskConfig) -> TaskConfig:
+        if not _has_floor(task):
+            return task.replace(scene_sdfs=(*task.scene_sdfs, BELOW[sdf]))
         others = tuple(s for s in task.scene_sdfs if s.rsplit("/", 1)[-1] not in FLOORS)
         return task.replace(scene_sdfs=(*others, sdf))
 
@@ -52,8 +63,7 @@ def _floor(sdf: str) -> Callable[[TaskConfig], TaskConfig]:
 
 def _distractors(task: TaskConfig) -> TaskConfig:
     """Three flat blocks in view: on the floor, or below the arm's plane where there is none."""
-    floor = any(s.rsplit("/", 1)[-1] in FLOORS for s in task.scene_sdfs)
-    blocks = "distractors_floor.sdf" if floor else "distractors_below.sdf"
+    blocks = "distractors_floor.sdf" if _has_floor(task) else "distractors_below.sdf"
     return task.replace(scene_sdfs=(*task.scene_sdfs, blocks))
 
 

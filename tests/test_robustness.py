@@ -17,6 +17,7 @@ def test_a_shift_changes_the_scene_or_the_image_only():
     assert shift("plain floor").scene(iiwa).scene_sdfs == ("floor_plain.sdf",)  # replaced
     assert shift("distractors").scene(iiwa).scene_sdfs == ("floor.sdf", "distractors_floor.sdf")
     assert shift("distractors").scene(planar).scene_sdfs == ("distractors_below.sdf",)
+    assert shift("plain floor").scene(planar).scene_sdfs == ("floor_plain_below.sdf",)
     higher = shift("camera 5 cm higher").scene(iiwa).camera
     assert higher.height == pytest.approx(iiwa.camera.height + 0.05)
     assert higher.fov_y == pytest.approx(iiwa.camera.fov_y)  # the same lens
