@@ -201,7 +201,9 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     first = process.stdout.readline()  # "run ...": torch and SB3 imported, env workers next
     assert first.startswith("run "), first
     process.send_signal(signal.SIGINT)  # while the env workers start (renderers and all)
-    output, _ = process.communicate(timeout=60)
+    # Their close may wait CLOSE_TIMEOUT (30 s) for workers still building envs on a loaded
+    # machine before it kills them.
+    output, _ = process.communicate(timeout=120)
     output = first + output
     assert process.returncode == 128 + signal.SIGINT, output
     assert "Traceback" not in output and "interrupted during start-up" in output, output
