@@ -60,10 +60,17 @@ class ReachDiagram:
 
     def start_episode(self, root: Context, initial: Context, target_xy: np.ndarray) -> None:
         """Set ``root`` (this diagram's context, or that of a diagram holding it) to an
-        episode's start: time, state and parameters as in ``initial``, the target at
-        ``target_xy``. The env and the closed loop start every episode here: what varies per
-        episode is set here, what a scene fixes is built by ``build_reach_diagram``."""
-        root.SetTimeStateAndParametersFrom(initial)
+        episode's start: time and state as in ``initial``, the target at ``target_xy``. The env
+        and the closed loop start every episode here: what varies per episode is set here, what
+        a scene fixes is built by ``build_reach_diagram``.
+
+        Parameters are left as they are: SceneGraph's are its geometry, renderer included, and
+        copying them cloned the render engine, whose first frame then took 50 ms and 8 kB
+        that were never given back (BENCHMARKS.md, "Episode starts")."""
+        root.SetTime(initial.get_time())
+        root.SetDiscreteState(initial.get_discrete_state())
+        root.get_mutable_continuous_state().SetFrom(initial.get_continuous_state())
+        root.get_mutable_abstract_state().SetFrom(initial.get_abstract_state())
         plant_context = self.plant.GetMyMutableContextFromRoot(root)
         target = np.asarray(target_xy, dtype=float).reshape(2)
         self.plant.SetPositions(plant_context, self.target, target)

@@ -285,3 +285,22 @@ def test_a_given_target_that_is_not_two_finite_numbers_in_reach_is_refused(targe
         env.reset(options={"target": target})
     env.reset(options={"target": (0.5, -0.2)})  # a good one still works
     env.close()
+
+
+def test_a_scene_change_in_the_context_survives_reset():
+    """An episode's start resets time and state only: SceneGraph's geometry (its parameters) is
+    left as it is, so a scene set in the context stays, and the renderer is not cloned."""
+    from pydrake.geometry import Role
+
+    env = diagrams.ReachEnv("planar", camera=True)
+    target = (0.5, 0.3)
+    with_target = env.reset(seed=0, options={"target": target})[0]["image"]
+    reach = env.reach_diagram
+    scene_graph = reach.diagram.GetSubsystemByName("scene_graph")
+    context = scene_graph.GetMyMutableContextFromRoot(env._context)
+    for body in map(reach.plant.get_body, reach.plant.GetBodyIndices(reach.target)):
+        for geometry in reach.plant.GetVisualGeometriesForBody(body):
+            scene_graph.RemoveRole(context, reach.plant.get_source_id(), geometry, Role.kPerception)
+    without_target = env.reset(options={"target": target})[0]["image"]
+    assert (with_target != without_target).sum() > 20
+    env.close()
