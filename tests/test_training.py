@@ -908,19 +908,25 @@ def test_an_existing_run_folder_is_not_overwritten(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_checkpoint_of_another_model_or_env_is_skipped_or_a_clear_error(tmp_path, capsys):
-    """Another model's checkpoints are named and skipped (none left: the run starts over);
-    one of the same model on another arm does not fit, and says so."""
+def test_a_checkpoint_of_another_model_or_arm_is_skipped_for_an_older_one(tmp_path, capsys):
+    """A checkpoint that reads but does not fit the run (another model's, or another arm's
+    shapes) is named and skipped: resume goes on from the newest one that fits, or over."""
     gn = trained_run(tmp_path, "gn", model="gn", steps=128, n_envs=2, checkpoint_every=64)
     mlp = RunFolder.create(gn.config.replace(model="mlp"), tmp_path, "mlp")
     shutil.copytree(gn.checkpoint_dir, mlp.checkpoint_dir)
     assert main(["--resume", str(mlp.path)]) == 0
     assert "is a 'gn' model, the run 'mlp'" in capsys.readouterr().err
     assert RunFolder(mlp.path).finished and model_step(mlp.final_model) == 128
-    iiwa = RunFolder.create(gn.config.replace(env="iiwa"), tmp_path, "iiwa")
-    shutil.copytree(gn.checkpoint_dir, iiwa.checkpoint_dir)
-    assert main(["--resume", str(iiwa.path)]) == 2
-    assert "does not fit this run" in capsys.readouterr().err
+    iiwa = trained_run(tmp_path, "iiwa", model="gn", env="iiwa", steps=256, n_envs=2,
+                       checkpoint_every=64)  # fmt: skip
+    newest = iiwa.checkpoint_dir / "step_000000256.zip"  # newer than the planar run's 128
+    shutil.copy(newest, gn.checkpoint_dir)
+    shutil.copy(iiwa.rng_path(newest), gn.checkpoint_dir)
+    assert main(["--resume", str(gn.path), "--steps", "384"]) == 0
+    out, err = capsys.readouterr()
+    assert "skipping checkpoint step_000000256.zip" in err and "does not fit this run" in err
+    assert "resuming from step 128 " in out
+    assert model_step(gn.final_model) == 384
 
 
 def test_atomic_path_keeps_the_old_file_when_a_write_fails(tmp_path):

@@ -15,6 +15,7 @@ import random
 import re
 import sys
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -180,10 +181,10 @@ def load_model(path: Path, config: TrainConfig, env: VecEnv) -> EncoderPPO:
     return model
 
 
-def latest_checkpoint(run: RunFolder, n_envs: int | None = None) -> Path | None:
-    """The newest intact checkpoint: one whose zip and RNG file both read, of the run's model,
-    whose step is its name's (with ``n_envs`` env states, if given). Skipped ones are reported
-    on stderr, never passed over silently."""
+def intact_checkpoints(run: RunFolder, n_envs: int | None = None) -> Iterator[Path]:
+    """The run's intact checkpoints, newest first: those whose zip and RNG file both read, of
+    the run's model, whose step is its name's (with ``n_envs`` env states, if given). Skipped
+    ones are reported on stderr (``skip``), never passed over silently."""
     for step, path in run.checkpoints():
         try:
             data, _ = _read_zip(path)
@@ -194,10 +195,18 @@ def latest_checkpoint(run: RunFolder, n_envs: int | None = None) -> Path | None:
             if n_envs is not None and len(states["envs"]) != n_envs:
                 raise ValueError(f"it has {len(states['envs'])} envs, this run {n_envs}")
         except ValueError as error:
-            print(f"skipping checkpoint {path.name}: {error}", file=sys.stderr)
+            skip(path, error)
             continue
-        return path
-    return None
+        yield path
+
+
+def latest_checkpoint(run: RunFolder, n_envs: int | None = None) -> Path | None:
+    """The newest of ``intact_checkpoints``, or None."""
+    return next(intact_checkpoints(run, n_envs), None)
+
+
+def skip(checkpoint: Path, error: Exception) -> None:
+    print(f"skipping checkpoint {checkpoint.name}: {error}", file=sys.stderr)
 
 
 def read_rng(run: RunFolder, checkpoint: Path) -> dict:

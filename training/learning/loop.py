@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
@@ -31,13 +31,14 @@ from training.learning.callbacks import (
 )
 from training.learning.checkpoints import (
     init_policy,
-    latest_checkpoint,
+    intact_checkpoints,
     load_model,
     model_step,
     read_rng,
     restore_rng,
     save_checkpoint,
     save_model,
+    skip,
 )
 from training.learning.console import say
 from training.learning.envs import make_vec_env
@@ -74,7 +75,8 @@ def train(
                 f"does), or remove {run.path / ABANDONED} to train it on"
             )
         # Looked for once: a skipped (corrupt) checkpoint is named once.
-        checkpoint = latest_checkpoint(run, run.config.n_envs) if resume else None
+        checkpoints = intact_checkpoints(run, run.config.n_envs) if resume else iter(())
+        checkpoint = next(checkpoints, None)
         if steps is not None and steps != run.config.steps:
             newest = model_step(checkpoint) if checkpoint is not None else 0
             if planned_steps(steps, run.config.rollout) < newest:
@@ -85,7 +87,7 @@ def train(
             say(f"budget: {run.config.steps:,} -> {steps:,} steps")
             run.set_config(run.config.replace(steps=steps))
             run.final_model.unlink(missing_ok=True)  # not finished at the new budget
-        return _train(run, resume, checkpoint, callbacks)
+        return _train(run, resume, checkpoint, checkpoints, callbacks)
 
 
 class ResumedTensorBoard(TensorBoardOutputFormat):
@@ -102,7 +104,11 @@ class PolicyDiverged(ValueError):
 
 
 def _train(
-    run: RunFolder, resume: bool, checkpoint: Path | None, extra: Sequence[BaseCallback]
+    run: RunFolder,
+    resume: bool,
+    checkpoint: Path | None,
+    older: Iterator[Path],
+    extra: Sequence[BaseCallback],
 ) -> dict:
     config = run.config
     say(
@@ -117,10 +123,15 @@ def _train(
     stop = StopOnSignal()
     try:
         eval_env = VecMonitor(make_vec_env(config, config.eval_episodes))
-        if checkpoint is not None:
-            model = load_model(checkpoint, config, env)
-            restore_rng(run, checkpoint, env)
-        else:
+        model = None
+        while checkpoint is not None and model is None:
+            try:
+                model = load_model(checkpoint, config, env)
+                restore_rng(run, checkpoint, env)
+            except ValueError as error:  # it reads, but does not fit (another arm's shapes)
+                skip(checkpoint, error)
+                model, checkpoint = None, next(older, None)
+        if model is None:
             model = build_model(config, env)
             if config.init_from is not None:
                 path, step = init_policy(model, config)
