@@ -179,7 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--env", default="iiwa", help="a task name or a task file")
     parser.add_argument("--preset", default="paper", help="the task's env preset")
-    parser.add_argument("--stats", type=_stats, help="MEAN/STD,... (default: the task's)")
+    parser.add_argument(
+        "--stats", type=_stats, help="MEAN/STD,... (default: the task's)%(default).0s"
+    )
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--episodes", type=int, default=96)
     parser.add_argument("--fits", type=int, default=6)
@@ -187,7 +189,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--vary", action="append", default=[], metavar="KEY=A|B", help="task settings to sweep"
     )
-    parser.add_argument("--csv", type=Path, help="write one row per scene, normalisation, seed")
+    parser.add_argument(
+        "--csv",
+        type=Path,
+        help="write one row per scene, normalisation, seed (default: none)%(default).0s",
+    )
     args = parser.parse_args(argv)
     try:
         combos = scenes(task_config(args.env, args.preset), args.vary)

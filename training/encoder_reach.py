@@ -107,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default="best", help="best, final, latest or a step")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0, help="seeds the targets")
-    parser.add_argument("--csv", type=Path, help="write one row per episode and aim")
+    parser.add_argument(
+        "--csv", type=Path, help="write one row per episode and aim (default: none)%(default).0s"
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")

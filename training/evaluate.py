@@ -316,11 +316,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seeds the episodes' targets")
     parser.add_argument(
         "--export", type=Path, nargs="?", const=Path("trajectories.parquet"),
-        help="trajectories as Parquet (a bare --export: RUN_DIR/trajectories.parquet)",
+        help="trajectories as Parquet (a bare --export: RUN_DIR/trajectories.parquet; "
+        "default: none)%(default).0s",
     )  # fmt: skip
     parser.add_argument(
         "--video", type=Path, nargs="?", const=Path("episodes.mp4"),
-        help="colour and policy views of the first episodes, mp4 (bare: RUN_DIR/episodes.mp4)",
+        help="colour and policy views of the first episodes, mp4 (bare: RUN_DIR/episodes.mp4; "
+        "default: none)%(default).0s",
     )  # fmt: skip
     parser.add_argument("--video-episodes", type=int, default=5, help="episodes in the video")
     parser.add_argument("--meshcat", action="store_true", help="play the episodes in Meshcat")

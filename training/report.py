@@ -73,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         "--window", type=int, default=100_000, help="final-performance window, in env steps"
     )
     parser.add_argument(
-        "--threshold", type=float, help="return for sample efficiency (default: the task's)"
+        "--threshold",
+        type=float,
+        help="return for sample efficiency (default: the task's)%(default).0s",
     )
     parser.add_argument("--iqm", action="store_true", help="rliable IQM with bootstrap CIs")
     args = parser.parse_args(argv)

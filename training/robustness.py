@@ -89,7 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run_dir", type=Path)
     parser.add_argument("--episodes", type=int, default=50, help="episodes under each shift")
     parser.add_argument(
-        "--shifts", default=",".join(SHIFTS), help="comma-separated names (default: all)"
+        "--shifts",
+        default=",".join(SHIFTS),
+        help="comma-separated names (default: all)%(default).0s",
     )
     parser.add_argument("--model", default="best", help="best, final, latest or a step")
     parser.add_argument("--seed", type=int, default=0, help="seeds the episodes' targets")
