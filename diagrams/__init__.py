@@ -11,7 +11,7 @@ import importlib
 
 import gymnasium as gym
 
-from diagrams.config import TASKS, CameraConfig, TaskConfig, presets, task_config
+from diagrams.config import TASKS, CameraConfig, RandomiseConfig, TaskConfig, presets, task_config
 
 # Drake loads on first use, so that the configuration (``diagrams.config``, and the training
 # configuration built on it) imports without pydrake.
@@ -48,6 +48,7 @@ __all__ = [
     "TASKS",
     "CameraConfig",
     "KinematicGraph",
+    "RandomiseConfig",
     "ReachDiagram",
     "ReachEnv",
     "TaskConfig",

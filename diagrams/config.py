@@ -61,6 +61,72 @@ class CameraConfig:
         return 2.0 * math.atan(self.view_half_width / self.height)
 
 
+Range = tuple[float, float]
+MAX_DISTRACTORS = 3  # the blocks of sdf/distractors_random.sdf
+
+
+def texture(name: str) -> Path:
+    """A floor texture's path: a file name under sdf/, or an absolute path."""
+    return Path(name) if Path(name).is_absolute() else sdf.DIR / name
+
+
+@dataclass(frozen=True)
+class RandomiseConfig:
+    """What a randomised scene draws at each episode's start (a task file's ``[randomise]``
+    table; ``diagrams.randomise`` draws and sets it). Ranges are ``[low, high]``, drawn
+    uniformly, each quantity from its own RNG stream; ``[0, 0]`` (or an empty ``floors``)
+    leaves that part as the task file has it. The light, the colours and the target's size are
+    drawn every ``reconfigure_every`` episodes (0: never), the rest every episode."""
+
+    reconfigure_every: int = 5  # episodes between draws of the light, colours and target size
+    light_intensity: Range = (0.5, 1.0)  # of a directional light, beside a 0.35 headlight
+    light_tilt: Range = (0.0, 45.0)  # degrees from straight down; its azimuth is uniform
+    floors: tuple[str, ...] = ("plain", "floor_tiles.png", "floor_checker.png", "floor_speckle.png")
+    floor_grey: Range = (0.3, 0.9)  # a plain floor's grey, a texture's tint
+    link_tint: Range = (-0.15, 0.15)  # added to each colour channel of each arm link
+    target_tint: Range = (-0.1, 0.1)  # added to each colour channel of the target
+    target_size: Range = (0.85, 1.15)  # the target's width, as a factor
+    camera_shift: Range = (-0.02, 0.02)  # metres, along each world axis
+    camera_tilt: Range = (-2.0, 2.0)  # degrees, about the camera's x and y axes
+    distractors: tuple[int, int] = (0, MAX_DISTRACTORS)  # blocks on the floor, in view
+    noise: Range = (0.0, 4.0)  # standard deviation of Gaussian pixel noise, grey levels
+    blur: float = 0.25  # the chance of a 3x3 Gaussian blur in an episode
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        bounds = {
+            "light_intensity": (0.0, 2.0),
+            "light_tilt": (0.0, 80.0),
+            "floor_grey": (0.0, 1.0),
+            "link_tint": (-1.0, 1.0),
+            "target_tint": (-1.0, 1.0),
+            "target_size": (0.25, 3.0),
+            "camera_shift": (-0.5, 0.5),
+            "camera_tilt": (-20.0, 20.0),
+            "distractors": (0, MAX_DISTRACTORS),
+            "noise": (0.0, 64.0),
+        }
+        for name, (lowest, highest) in bounds.items():
+            low, high = getattr(self, name)
+            if not (lowest <= low <= high <= highest):
+                raise ValueError(
+                    f"randomise.{name} must be [low, high] with {lowest:g} <= low <= high <= "
+                    f"{highest:g}, got {[low, high]}"
+                )
+        if not 0.0 <= self.blur <= 1.0:
+            raise ValueError(f"randomise.blur is a chance in [0, 1], got {self.blur}")
+        if self.reconfigure_every < 0:
+            raise ValueError(
+                f"randomise.reconfigure_every must be 0 or more, got {self.reconfigure_every}"
+            )
+        for floor in self.floors:
+            if floor != "plain" and not (floor.endswith(".png") and texture(floor).is_file()):
+                raise ValueError(
+                    f"randomise.floors: {floor!r} is neither 'plain' nor a PNG texture (a file "
+                    f"name under {sdf.DIR}, or an absolute path)"
+                )
+
+
 @dataclass(frozen=True)
 class TaskConfig:
     """One reaching task: robot, scene, control, target distribution, reward, observations."""
@@ -88,6 +154,7 @@ class TaskConfig:
     # Joint angles (rad) at the start of every episode, by joint name; others start at 0.
     initial_positions: tuple[tuple[str, float], ...] = ()
     report_threshold: float | None = None  # the evaluation return the report counts as solved
+    randomise: RandomiseConfig | None = None  # what a randomised env draws; None: it cannot be
 
     def __post_init__(self) -> None:
         check_fields(self)

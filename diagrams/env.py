@@ -18,6 +18,7 @@ from diagrams.builder import ReachDiagram, build_reach_diagram
 from diagrams.config import TaskConfig, task_config
 from diagrams.kinematic_graph import KinematicGraph
 from diagrams.observations import OBSERVED, OUTCOME
+from diagrams.randomise import Look, SceneRandomiser, randomised_scene
 from diagrams.task import sample_target
 
 
@@ -40,7 +41,9 @@ class ReachEnv(gym.Env):
     Actions in [-1, 1]^n (clipped; NaN, infinite, non-float or mis-shaped actions raise) are
     scaled by each controlled joint's velocity limit into velocity commands held for one control
     period. ``reset(options={"target": (x, y)})`` places the target there instead of drawing
-    it. Observations: ``image`` (1, H, W) uint8 when ``camera``, ``joint_state`` (n, k)
+    it. ``randomise``: each episode's start draws a new look of the scene from the task's
+    ``[randomise]`` table (``diagrams.randomise``); a seed draws the same targets either way.
+    Observations: ``image`` (1, H, W) uint8 when ``camera``, ``joint_state`` (n, k)
     float32 and ``target`` (2,) float32, normalised as ``diagrams.config`` documents (built by
     ``diagrams.observations``). ``info`` has ``distance``, ``is_success``, ``end_effector`` and
     ``target_position`` (world coordinates). A step whose simulation fails or whose observation
@@ -57,6 +60,7 @@ class ReachEnv(gym.Env):
         camera: bool = True,
         render_mode: str | None = None,
         config: TaskConfig | None = None,
+        randomise: bool = False,
     ) -> None:
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
@@ -66,7 +70,12 @@ class ReachEnv(gym.Env):
         self.camera = camera
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.config.control_period)}
-        built = build_reach_diagram(self.config, camera=camera or render_mode == "rgb_array")
+        if randomise and not camera:
+            raise ValueError("randomise=True changes what the camera sees: it needs camera=True")
+        scene = randomised_scene(self.config) if randomise else self.config
+        built = build_reach_diagram(scene, camera=camera or render_mode == "rgb_array")
+        self._randomiser = SceneRandomiser(built) if randomise else None
+        self.look: Look | None = None  # this episode's, when randomised
         self.reach_diagram: ReachDiagram = built  # the Diagram, its plant and model instances
         self.kinematic_graph: KinematicGraph = built.graph
         self._spec = built.observation_spec(images=camera)
@@ -99,11 +108,15 @@ class ReachEnv(gym.Env):
         if self._simulator is None:
             raise RuntimeError("reset() on a closed ReachEnv")
         super().reset(seed=seed)
+        if self._randomiser is not None and seed is not None:
+            self._randomiser.seed(seed)
         if options and "target" in options:  # a given target (x, y), e.g. to replay an episode
             self._target = given_target(options["target"], self.config)
         else:
             self._target = sample_target(self.config, self.np_random)
         self.reach_diagram.start_episode(self._context, self._initial_context, self._target)
+        if self._randomiser is not None:
+            self.look = self._randomiser.start_episode(self._context)
         self._command.GetMutableData().set_value(np.zeros(self.action_space.shape[0]))
         self._simulator.Initialize()
         self._steps = 0
@@ -132,6 +145,17 @@ class ReachEnv(gym.Env):
         self._running = not (terminated or truncated)
         self._last_observation, self._last_info = observation, info
         return observation, reward, terminated, truncated, info
+
+    @property
+    def look_state(self) -> dict | None:
+        """The randomisation's RNG states (None: not randomised), for a checkpoint."""
+        return None if self._randomiser is None else self._randomiser.state()
+
+    def set_look_state(self, state: dict) -> None:
+        """Restore ``look_state`` (from a checkpoint)."""
+        if self._randomiser is None:
+            raise ValueError("this env is not randomised")
+        self._randomiser.set_state(state)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

@@ -45,7 +45,7 @@ def _wider(factor: float) -> Callable[[TaskConfig], TaskConfig]:
     return lambda task: _camera(view_half_width=task.camera.view_half_width * factor)(task)
 
 
-def _has_floor(task: TaskConfig) -> bool:
+def has_floor(task: TaskConfig) -> bool:
     return any(s.rsplit("/", 1)[-1] in FLOORS for s in task.scene_sdfs)
 
 
@@ -53,7 +53,7 @@ def _floor(sdf: str) -> Callable[[TaskConfig], TaskConfig]:
     """Another floor; where the scene has none, one under the arm (``BELOW``)."""
 
     def change(task: TaskConfig) -> TaskConfig:
-        if not _has_floor(task):
+        if not has_floor(task):
             return task.replace(scene_sdfs=(*task.scene_sdfs, BELOW[sdf]))
         others = tuple(s for s in task.scene_sdfs if s.rsplit("/", 1)[-1] not in FLOORS)
         return task.replace(scene_sdfs=(*others, sdf))
@@ -63,7 +63,7 @@ def _floor(sdf: str) -> Callable[[TaskConfig], TaskConfig]:
 
 def _distractors(task: TaskConfig) -> TaskConfig:
     """Three flat blocks in view: on the floor, or below the arm's plane where there is none."""
-    blocks = "distractors_floor.sdf" if _has_floor(task) else "distractors_below.sdf"
+    blocks = "distractors_floor.sdf" if has_floor(task) else "distractors_below.sdf"
     return task.replace(scene_sdfs=(*task.scene_sdfs, blocks))
 
 

@@ -69,6 +69,10 @@ def parser() -> argparse.ArgumentParser:
         help="start from that run's best model (fine-tuning; on another arm: *-any-arm models)",
     )  # fmt: skip
     p.add_argument(
+        "--randomise", action="store_true",
+        help="domain randomisation of the training scene (the task's [randomise] table)",
+    )  # fmt: skip
+    p.add_argument(
         "--resume", type=Path, metavar="RUN_DIR", help="continue a run (--steps: to a new total)"
     )
     p.add_argument(
@@ -90,6 +94,8 @@ def config_from_args(args: argparse.Namespace):
         overrides["steps"] = args.steps
     if args.no_input_models:
         overrides["input_models"] = False
+    if args.randomise:
+        overrides["randomise"] = True
     settings = parse_settings(args.set)
     clash = set(settings) & set(overrides)
     if clash:

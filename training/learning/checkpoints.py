@@ -239,6 +239,9 @@ def _check_rng(states: dict) -> None:
         isinstance(s, dict) and s.get("bit_generator") == "PCG64" for s in states["envs"]
     ):
         raise ValueError("env RNG states must be PCG64 states")
+    looks = states.get("looks")  # a randomised run's: each env's streams and episode count
+    if looks is not None and not (isinstance(looks, list) and all(map(_is_look_state, looks))):
+        raise ValueError("randomisation states must be episode counts and PCG64 states")
     monitor = states.get("monitor")
     if monitor is not None and not (
         isinstance(monitor, dict)
@@ -247,6 +250,19 @@ def _check_rng(states: dict) -> None:
         and monitor["episodes"] >= 0
     ):
         raise ValueError(f"bad monitor entry {monitor!r}")
+
+
+def _is_look_state(state: Any) -> bool:
+    return (
+        isinstance(state, dict)
+        and isinstance(state.get("episode"), int)
+        and state["episode"] >= 0
+        and isinstance(state.get("streams"), dict)
+        and all(
+            isinstance(s, dict) and s.get("bit_generator") == "PCG64"
+            for s in state["streams"].values()
+        )
+    )
 
 
 def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
@@ -281,8 +297,13 @@ def restore_rng(run: RunFolder, checkpoint: Path, env: VecEnv) -> None:
         raise ValueError(
             f"checkpoint {checkpoint} has {len(generators)} envs, this run {env.num_envs}"
         )
+    looks = states.get("looks")
+    if looks is not None and len(looks) != env.num_envs:
+        raise ValueError(f"checkpoint {checkpoint} has {len(looks)} looks, this run {env.num_envs}")
     for i, generator in enumerate(generators):
         env.set_attr("np_random", generator, indices=[i])
+        if looks is not None:
+            env.env_method("set_look_state", looks[i], indices=[i])
     # Building the model seeded the envs for their next reset, which would draw the targets
     # from the start again: drop those pending seeds (SB3's VecEnv keeps them in _seeds).
     venv = env
@@ -305,6 +326,9 @@ def rng_states(env: VecEnv) -> dict:
         else [],
         "envs": [g.bit_generator.state for g in env.get_attr("np_random")],
     }
+    looks = env.get_attr("look_state")  # a randomised env's streams (None: not randomised)
+    if any(look is not None for look in looks):
+        states["looks"] = looks
     writer = getattr(env, "results_writer", None)  # a VecMonitor writing a CSV
     if writer is not None:
         states["monitor"] = {

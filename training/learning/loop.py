@@ -117,7 +117,9 @@ def _train(
     )
     monitor = run.monitor_file()  # kept as named: SB3's writer holds the real path instead
     env = VecMonitor(
-        make_vec_env(config, config.n_envs), filename=str(monitor), info_keywords=("is_success",)
+        make_vec_env(config, config.n_envs, training=True),
+        filename=str(monitor),
+        info_keywords=("is_success",),
     )
     eval_env = None
     stop = StopOnSignal()

@@ -155,6 +155,9 @@ class TrainConfig:
     # A run folder whose best model the policy starts from (fine-tuning, also on another arm
     # for the *-any-arm models); None: from scratch.
     init_from: str | None = None
+    # Domain randomisation of the training envs (the task's [randomise] table); evaluation
+    # always sees the scene as the task file builds it.
+    randomise: bool = False
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -171,6 +174,12 @@ class TrainConfig:
             raise ValueError(f"device must be cpu, cuda, cuda:N or mps, got {self.device!r}")
         if self.task is None:
             object.__setattr__(self, "task", task_config(self.env, ENV_PRESET[self.preset]))
+        if self.randomise and not self.camera:
+            raise ValueError(
+                f"randomise changes what the camera sees; model {self.model!r} sees no images"
+            )
+        if self.randomise and self.task.randomise is None:
+            raise ValueError(f"task {self.task.name} has no [randomise] table to randomise with")
         camera = self.task.camera
         if self.camera and (camera.width_px, camera.height_px) != IMAGE_SIZE:
             raise ValueError(
@@ -209,14 +218,18 @@ class TrainConfig:
         for values, config in ((ours, self), (theirs, base)):
             values["input_models"] = default if config.input_models is None else config.input_models
         ignored = () if self.camera else ("encoder.", "task.camera.")
+        if not self.randomise:  # a table it never drew from
+            ignored += ("task.randomise",)
         changes = tuple(
             (name.removeprefix("task."), value)
             for name, value in ours.items()
-            if value != theirs[name] and not name.startswith(ignored)
+            if not name.startswith(ignored) and value != theirs[name]
         )
         seen = self.task.to_dict()
         if not self.camera:
             seen.pop("camera")
+        if not self.randomise:
+            seen.pop("randomise")
         task_json = "" if registered else json.dumps(seen, sort_keys=True)
         return TrialKey(self.task.name, self.model, self.preset, changes, self.seed, task_json)
 

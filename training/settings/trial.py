@@ -35,6 +35,7 @@ NAMED = {
     "encoder.fit_before_ppo": lambda v: ("encoder-before-ppo", "encoder before PPO") if v else
     ("encoder-after-ppo", "encoder after PPO"),
     "init_from": lambda v: (f"from-{PurePath(v).name}", f"from {PurePath(v).name}"),
+    "randomise": lambda v: ("randomised", "randomised") if v else ("plain", "plain"),
 }  # fmt: skip
 MAX_SLUG = 120  # longer: the settings' tokens give way to a hash of them
 

@@ -1,0 +1,66 @@
+"""What domain randomisation costs in env steps/s: the camera envs with and without
+``randomise=True``, in one process, timed in turns (off, on, off, on, ...) in the same run.
+
+    python benchmarks/randomisation_cost.py [--steps 600] [--turns 9]
+
+Episodes are cut at a set length (a reset every L steps): the cost is per episode, so it
+depends on how long episodes are. The lengths: the task's limit (what random actions give) and
+a trained policy's mean evaluation episode (planar CNN-MLP at 375k steps: 61; iiwa CNN-GN on
+the authors' scene at 225k: 220; their eval.csv). Rates are steps per second of this
+process's CPU time (``time.process_time``: llvmpipe renders in this thread), so that other jobs
+on the machine do not enter them; each is the median of ``--turns`` turns of ``--steps`` steps,
+the two envs taking turns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+
+import diagrams
+
+LENGTHS = {"planar": (300, 60), "iiwa": (500, 200)}
+
+
+def steps_per_second(env: diagrams.ReachEnv, steps: int, length: int) -> float:
+    rng = np.random.default_rng(0)
+    start = time.process_time()
+    env.reset()
+    for step in range(1, steps + 1):
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated or step % length == 0:
+            env.reset()
+    return steps / (time.process_time() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=600)
+    parser.add_argument("--turns", type=int, default=9)
+    args = parser.parse_args()
+    print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print("| task | episode length | steps per CPU-s, plain | randomised | cost |")
+    print("|---|---|---|---|---|")
+    for task, lengths in LENGTHS.items():
+        envs = {on: diagrams.ReachEnv(task, camera=True, randomise=on) for on in (False, True)}
+        for env in envs.values():
+            env.reset(seed=0)
+        for length in lengths:
+            rates = {False: [], True: []}
+            for _ in range(args.turns):
+                for on, env in envs.items():
+                    rates[on].append(steps_per_second(env, args.steps, length))
+            plain, randomised = (float(np.median(rates[on])) for on in (False, True))
+            cost = 1 - randomised / plain
+            print(f"| {task} | {length} | {plain:.0f} | {randomised:.0f} | {cost:.1%} |")
+        for env in envs.values():
+            env.close()
+
+
+if __name__ == "__main__":
+    main()
