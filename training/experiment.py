@@ -79,6 +79,11 @@ GRIDS: dict[str, list[dict]] = {
         *_cells(("gn",), node_actions="shared"),
         *_cells(("gn",), node_actions="dedicated"),
     ],
+    # Not the paper's: domain randomisation of the training scene (docs/results/robustness/).
+    "randomisation": [
+        *_cells(("cnn-gn",), ("planar",)),
+        *_cells(("cnn-gn",), ("planar",), randomise=True),
+    ],
 }
 
 
