@@ -33,6 +33,9 @@ TARGET_SAMPLERS = ("disc-uniform-area", "signed-radius", "annulus")
 BASE_PRESET = "paper"
 MAX_EPISODE_STEPS = 100_000
 MAX_PLANT_STEPS_PER_CONTROL = 1_000
+# Plant steps in an episode: 200 times the tasks' 251-501, short of a scripted-reach report or
+# an evaluation that runs for days (seen: 284 ms a step at 1,000 plant steps each).
+MAX_PLANT_STEPS_PER_EPISODE = 100_000
 MAX_TARGET_RADIUS = 100.0  # m: far beyond any arm's reach, short of what overflows a pose
 
 
@@ -54,6 +57,7 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
+        _finite(self)
         _positive(self, "height", "view_half_width", "width_px", "height_px", "pixel_std")
 
     @property
@@ -176,8 +180,14 @@ class TaskConfig:
                 f"{MAX_TARGET_RADIUS:g} m and high > 0 (target_sampler {self.target_sampler}); "
                 f"got {list(self.target_radius)}"
             )
+        _finite(self)
         _positive(self, "control_period", "plant_time_step", "velocity_gain", "max_steps")
         _positive(self, "success_distance", "target_scale", "angle_scale")
+        _within(self, "velocity_gain", 0.0, 1e6)
+        _within(self, "success_bonus", -1e6, 1e6)
+        for name in ("target_scale", "angle_scale", "velocity_scale"):
+            if getattr(self, name) is not None:
+                _within(self, name, 1e-6, 1e6)
         if self.velocity_scale is not None:
             _positive(self, "velocity_scale")
         steps = self.control_period / self.plant_time_step
@@ -188,10 +198,16 @@ class TaskConfig:
             )
         # Bounds that keep an episode finite in time: a config.json from someone else could
         # otherwise make one evaluation (or the report's scripted reach) run for ever.
-        if steps > MAX_PLANT_STEPS_PER_CONTROL or self.max_steps > MAX_EPISODE_STEPS:
+        plant_steps = round(steps) * self.max_steps
+        if (
+            steps > MAX_PLANT_STEPS_PER_CONTROL
+            or self.max_steps > MAX_EPISODE_STEPS
+            or plant_steps > MAX_PLANT_STEPS_PER_EPISODE
+        ):
             raise ValueError(
                 f"an episode may have at most {MAX_EPISODE_STEPS:,} steps of at most "
-                f"{MAX_PLANT_STEPS_PER_CONTROL:,} plant steps each; got max_steps "
+                f"{MAX_PLANT_STEPS_PER_CONTROL:,} plant steps each, and "
+                f"{MAX_PLANT_STEPS_PER_EPISODE:,} plant steps in all; got max_steps "
                 f"{self.max_steps:,} and {steps:g} plant steps a control period"
             )
 
@@ -367,6 +383,24 @@ def _describe(hint: Any) -> str:
     return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
+def _finite(config: Any) -> None:
+    """Raise a ValueError naming the first float field (or float in a tuple) that is not
+    finite: NaN or infinite settings surface only later, as a policy that is no longer finite."""
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        values = value if isinstance(value, tuple) else (value,)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            raise ValueError(f"{type(config).__name__}.{field.name} must be finite, got {value!r}")
+
+
+def _within(config: Any, name: str, low: float, high: float) -> None:
+    value = getattr(config, name)
+    if not low <= value <= high:
+        raise ValueError(
+            f"{type(config).__name__}.{name} must be within [{low:g}, {high:g}], got {value!r}"
+        )
+
+
 def _positive(config: Any, *names: str) -> None:
     for name in names:
         if not (0 < getattr(config, name) < math.inf):
@@ -456,7 +490,7 @@ def _load(path: Path, chain: tuple[Path, ...] = ()) -> dict:
 def _read(path: Path) -> dict:
     try:
         return tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as error:
         raise ValueError(f"cannot read task file {path}: {error}") from error
 
 

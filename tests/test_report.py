@@ -123,11 +123,12 @@ def test_report_of_an_empty_folder_is_a_clear_error(tmp_path, capsys):
     assert "no run folders" in capsys.readouterr().err
 
 
-def test_one_unreadable_run_is_skipped_and_named(tmp_path, capsys):
+@pytest.mark.parametrize("config", ["{not json", "[" * 200_000])  # the second: too deep
+def test_one_unreadable_run_is_skipped_and_named(tmp_path, capsys, config):
     _write_run(tmp_path / "runs", "cnn-gn", 0, SEED0)
     broken = tmp_path / "runs" / "broken"
     broken.mkdir()
-    (broken / "config.json").write_text("{not json")
+    (broken / "config.json").write_text(config)
     (broken / "eval.csv").write_text("step,mean_return\n0,")
     assert main([str(tmp_path / "runs"), "--out", str(tmp_path / "out")]) == 0
     assert f"skipped {broken}" in capsys.readouterr().err

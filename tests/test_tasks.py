@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import math
 import re
 import shutil
 
@@ -130,6 +131,14 @@ def test_task_file_errors_name_the_file(tmp_path):
         diagrams.task_config("planar", plant_time_step=2e-8)
     with pytest.raises(ValueError, match="got max_steps 9,223,372,036,854,775,807"):
         diagrams.task_config("planar", max_steps=2**63 - 1)
+    with pytest.raises(ValueError, match="100,000 plant steps in all"):  # 1,000 x 300
+        diagrams.task_config("planar", plant_time_step=0.02 / 1000)
+    # Numbers that surfaced only as a policy no longer finite, or not at all.
+    for key, value in [("success_bonus", 1e308), ("success_bonus", math.nan),
+                       ("angle_offset", math.nan), ("velocity_gain", 1e300),
+                       ("target_scale", 1e-300)]:  # fmt: skip
+        with pytest.raises(ValueError, match=rf"TaskConfig\.{key} must be"):
+            diagrams.task_config("planar", **{key: value})
     # Regressions: a reversed radius failed in NumPy ("high - low < 0"), an inf or 1e9 one
     # later; a file that is not UTF-8 gave a decode error without the file's name.
     for radius in ("[1.0, 0.5]", "[0.0, inf]", "[0.0, 1e9]", "[-0.5, 1.0]"):
@@ -216,3 +225,24 @@ def test_a_package_uri_is_refused_before_drake_would_download_it(tmp_path):
     task = _arm_copy(tmp_path, lambda t: t.replace("</model>", include + "</model>"))
     with pytest.raises(ValueError, match="names a package:// URI"):
         build_reach_diagram(diagrams.task_config(task), camera=False)
+
+
+def test_a_start_that_fails_on_the_arm_leaves_no_folder_in_the_way(tmp_path, capsys):
+    """Regression: an error found while building the envs left config.json, monitor/ and the
+    lock, and the corrected rerun was told to --resume the broken run."""
+    task = _arm_copy(tmp_path, lambda t: re.sub(r"<velocity>[^<]*</velocity>", "", t))
+    out = tmp_path / "runs"
+    args = ["--env", task, "--model", "mlp", "--out", str(out), "--name", "arm", *TINY]
+    assert train_main(args) == 2
+    assert "joints without a velocity limit" in capsys.readouterr().err
+    assert [p.name for p in (out / "arm").iterdir()] == [".lock"]
+    _arm_copy(tmp_path, lambda t: t)  # the arm fixed
+    assert train_main(args) == 0
+    assert "finished" in capsys.readouterr().out
+
+
+def test_a_task_file_nested_too_deeply_is_one_clear_error(tmp_path):
+    path = tmp_path / "deep.task.toml"
+    path.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ValueError, match=r"cannot read task file .*deep\.task\.toml"):
+        diagrams.task_config(path)

@@ -460,7 +460,8 @@ def test_every_flag_is_a_setting_or_says_where_the_run_goes_and_resume_refuses_e
     assert (
         set(flags) - fields == {"no_input_models", "steps", "out", "name", "resume", "set"} - fields
     )
-    values = {"no_input_models": [], "set": ["gamma=0.9"], "model": ["gn"], "preset": ["paper"],
+    values = {"no_input_models": [], "randomise": [], "set": ["gamma=0.9"], "model": ["gn"],
+              "preset": ["paper"],
               "node_actions": ["shared"], "env": ["iiwa"]}  # fmt: skip
     for dest, flag in flags.items():
         if dest in ("resume", "steps"):

@@ -7,6 +7,7 @@ memory.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import stat
@@ -14,6 +15,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 # The most a text record (config.json, eval.csv, RNG states, abandoned.json) may weigh: far
 # above any real one (the RNG states of 20 envs are about 0.2 MB), far below a memory's worth.
@@ -97,3 +99,13 @@ def read_record(path: Path, limit: int = MAX_RECORD_BYTES) -> str:
         return data.decode()
     except UnicodeDecodeError as error:
         raise ValueError(f"{path} is not text: {error}") from error
+
+
+def read_json(path: Path) -> Any:
+    """The JSON of the record ``path`` (``read_record``); a ValueError names the file if it is
+    not JSON, or nested too deeply to parse (Python's recursion limit)."""
+    text = read_record(path)
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise ValueError(f"{path} is not readable JSON: {type(error).__name__}: {error}") from None

@@ -26,7 +26,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv
 
 from models import ReachPolicy, variant
-from training.files import atomic_path, check_plain_file, read_record
+from training.files import atomic_path, check_plain_file, read_json
 from training.learning.algorithm import EncoderPPO, build_model
 from training.runs.folder import RunFolder, init_source, is_step
 from training.settings.config import TrainConfig
@@ -212,7 +212,7 @@ def skip(checkpoint: Path, error: Exception) -> None:
 def read_rng(run: RunFolder, checkpoint: Path) -> dict:
     path = run.rng_path(checkpoint)
     try:
-        states = json.loads(read_record(path))
+        states = read_json(path)
         _check_rng(states)
     except (OSError, ValueError, KeyError, TypeError) as error:
         raise ValueError(f"missing or corrupt RNG states {path.name}: {error}") from error

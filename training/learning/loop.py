@@ -87,7 +87,12 @@ def train(
             say(f"budget: {run.config.steps:,} -> {steps:,} steps")
             run.set_config(run.config.replace(steps=steps))
             run.final_model.unlink(missing_ok=True)  # not finished at the new budget
-        return _train(run, resume, checkpoint, checkpoints, callbacks)
+        try:
+            return _train(run, resume, checkpoint, checkpoints, callbacks)
+        except BaseException:
+            if not resume and run.holds_only_its_start():  # a rerun may create it anew
+                run.remove_start()
+            raise
 
 
 class ResumedTensorBoard(TensorBoardOutputFormat):

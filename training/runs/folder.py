@@ -21,6 +21,7 @@ import csv
 import io
 import json
 import re
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from enum import StrEnum
@@ -30,7 +31,7 @@ from filelock import FileLock, Timeout
 
 from diagrams.config import TaskConfig, is_plain_name
 from models.variants import variant
-from training.files import TEMPORARY, read_record, stale, write_text_atomic
+from training.files import TEMPORARY, read_json, read_record, stale, write_text_atomic
 from training.settings.config import TrainConfig
 
 CONFIG = "config.json"
@@ -190,8 +191,8 @@ class RunFolder:
         if not path.exists() and not path.is_symlink():
             return None
         try:
-            record = json.loads(read_record(path))
-        except (OSError, json.JSONDecodeError) as error:
+            record = read_json(path)
+        except (OSError, ValueError) as error:
             raise ValueError(f"cannot read {path}: {error}") from error
         if not isinstance(record, dict):
             raise ValueError(f"{path}: expected a JSON object")
@@ -229,6 +230,29 @@ class RunFolder:
 
     def checkpoint_path(self, step: int) -> Path:
         return self.checkpoint_dir / f"step_{step:09d}.zip"
+
+    def holds_only_its_start(self) -> bool:
+        """Whether the folder holds nothing a run wrote beyond its start: config.json, the lock,
+        empty subfolders and monitor CSVs without an episode (a start that failed)."""
+        for path in self.path.rglob("*"):
+            if path.is_dir() and not path.is_symlink():
+                continue
+            if path.parent == self.path and path.name in (CONFIG, ".lock"):
+                continue
+            if path.parent.name == "monitor" and path.name.endswith(".monitor.csv"):
+                if not path.is_symlink() and len(path.read_bytes().splitlines()) <= 2:
+                    continue  # SB3's two header lines
+            return False
+        return True
+
+    def remove_start(self) -> None:
+        """Undo a start that failed (``holds_only_its_start``): the folder is left holding its
+        lock only, which a new ``create`` takes over."""
+        for name in SUBFOLDERS:
+            folder = self.path / name
+            if folder.is_dir() and not folder.is_symlink():
+                shutil.rmtree(folder)
+        (self.path / CONFIG).unlink(missing_ok=True)
 
     def checkpoints(self) -> list[tuple[int, Path]]:
         """(step, model zip) of every checkpoint, newest first; intact or not."""

@@ -25,7 +25,7 @@ from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_con
 from diagrams.config import parse_settings as parse_task_settings
 from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
 from models.variants import IMAGE_SIZE, PolicyOptions, check_ablations, variant
-from training.files import read_record
+from training.files import read_json
 from training.settings.trial import (
     AXIS,
     DEFAULT_PRESET,
@@ -254,8 +254,8 @@ class TrainConfig:
     @classmethod
     def from_json(cls, path: Path) -> TrainConfig:
         try:
-            data = json.loads(read_record(Path(path)))
-        except (OSError, json.JSONDecodeError) as error:
+            data = read_json(Path(path))
+        except (OSError, ValueError) as error:
             raise ValueError(f"cannot read the run configuration {path}: {error}") from error
         return cls.from_dict(data, str(path))
 
