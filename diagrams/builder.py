@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,15 +77,36 @@ class ReachDiagram:
         self.plant.SetPositions(plant_context, self.target, target)
 
 
-def _load(parser: Parser, name: str) -> ModelInstanceIndex:
-    """Load one SDF model, with errors that name the file. A ``package://`` URI is refused:
-    Drake would fetch it (a downloader subprocess, the network, a cache in the home folder)."""
-    path: Path = sdf.path(name)
-    if path.is_file() and "package://" in path.read_text(errors="replace"):
+FETCHED = re.compile(r"(package|model)://")
+URI = re.compile(r"<uri>\s*([^<]*?)\s*</uri>")
+
+
+def _refuse_fetched_uris(path: Path, seen: set[Path]) -> None:
+    """Raise a ValueError if ``path``, or a model file it includes, names a ``package://`` or
+    ``model://`` URI: Drake would resolve it by downloading (a subprocess, the network, a
+    cache in the home folder)."""
+    if path in seen or not path.is_file():
+        return
+    seen.add(path)
+    text = path.read_text(errors="replace")
+    if FETCHED.search(text):
         raise ValueError(
-            f"SDF file {path} names a package:// URI, which Drake resolves by downloading: "
-            "ship the files it names and refer to them by relative paths"
+            f"SDF file {path} names a package:// or model:// URI, which Drake resolves by "
+            "downloading: ship the files it names and refer to them by relative paths"
         )
+    for uri in URI.findall(text):
+        included = path.parent / uri.removeprefix("file://")
+        if included.suffix in (".sdf", ".urdf", ".xml", ".config"):
+            _refuse_fetched_uris(included, seen)
+        elif included.is_dir():  # an <include> of a model folder: its model.sdf
+            _refuse_fetched_uris(included / "model.sdf", seen)
+
+
+def _load(parser: Parser, name: str) -> ModelInstanceIndex:
+    """Load one SDF model, with errors that name the file; refuse one that Drake would fetch
+    over the network (``_refuse_fetched_uris``)."""
+    path: Path = sdf.path(name)
+    _refuse_fetched_uris(path, set())
     try:
         (instance,) = parser.AddModels(str(path))
     except (RuntimeError, ValueError) as error:

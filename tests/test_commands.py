@@ -17,3 +17,13 @@ def test_a_commands_help_states_each_default_once(command, capsys):
     text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
     assert stop.value.code == 0
     assert not re.search(r"\(default: [^()]*\) \(default:", text), text
+
+
+@pytest.mark.parametrize("command", ["evaluate", "report", "export_results"])
+def test_a_missing_folder_is_named_before_anything_loads(command, tmp_path, capsys):
+    module = importlib.import_module(f"training.{command}")
+    missing = tmp_path / "nowhere"
+    extra = [str(tmp_path / "out")] if command == "export_results" else []
+    assert module.main([str(missing), *extra]) == 2
+    assert f"{missing} does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -23,6 +23,8 @@ SEED0 = [(0, -350, 0.0), (50_000, -100, 0.2), (100_000, 150, 0.5), (150_000, 210
 SEED1 = [(0, -340, 0.0), (50_000, -200, 0.1), (100_000, 50, 0.3), (150_000, 190, 0.6),
          (200_000, 230, 0.8), (250_000, 220, 0.8), (300_000, 240, 0.9)]  # fmt: skip
 
+SHORT = " (budget 600,000, not the paper's 1M)"  # the mark of these tests' 600k trials
+
 
 def _curve(rows):
     return pd.DataFrame(rows, columns=["step", "mean_return", "success_rate"])
@@ -144,7 +146,7 @@ def test_the_scripted_reach_gives_each_row_its_scale_and_one_seed_is_inconclusiv
     runs = find_runs(tmp_path)
     assert table(runs, 100_000, None).scripted_reach.tolist() == pytest.approx([scripted] * 2)
     verdicts = findings(runs, 100_000).set_index("claim").verdict
-    assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (1 seed)"
+    assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (1 seed)" + SHORT
     assert verdicts["Table 1 iiwa gn: -61"].startswith("inconclusive (1 seed) (budget 600,000")
 
 
@@ -214,10 +216,10 @@ def test_band_verdicts_need_three_seeds(tmp_path):
     for seed in (0, 1):
         _write_run(tmp_path, "gn", seed, [(s, -62.0, 1.0) for s in steps], "iiwa", 600_000)
     verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
-    assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (2 seeds)"
+    assert verdicts["3D: GN near -60 after 400-500k steps"] == "inconclusive (2 seeds)" + SHORT
     _write_run(tmp_path, "gn", 2, [(s, -62.0, 1.0) for s in steps], "iiwa", 600_000)
     verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
-    assert verdicts["3D: GN near -60 after 400-500k steps"] == "reproduced"
+    assert verdicts["3D: GN near -60 after 400-500k steps"] == "reproduced" + SHORT
 
 
 def test_the_verdict_rule_is_the_papers_mean_inside_our_t_interval_by_hand():
@@ -256,3 +258,8 @@ def test_a_short_budget_is_scored_on_what_was_trained_and_marked(tmp_path):
     verdicts = findings(runs, 100_000).set_index("claim").verdict
     assert verdicts["Table 1 planar gn: 262"].endswith("(budget 2,048, not the paper's 1M)")
     assert "(budget 2,048, not the paper's 1M)" in paper_comparison(table(runs, 100_000, None))
+    # The comparisons' verdicts too (a Welch's t with "p = 0.000" said nothing of the budget).
+    for seed in range(3):
+        _write_run(tmp_path, "cnn-gn", seed, rows, steps=2_048)
+    verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
+    assert verdicts["2D: CNN-GN matches GN"].endswith("(budget 2,048, not the paper's 1M)")

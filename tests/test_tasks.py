@@ -220,10 +220,18 @@ def test_an_arm_without_velocity_limits_is_refused_at_build(tmp_path):
         build_reach_diagram(diagrams.task_config(task), camera=False)
 
 
-def test_a_package_uri_is_refused_before_drake_would_download_it(tmp_path):
-    include = "<include><uri>package://drake_models/x.sdf</uri></include>"
+@pytest.mark.parametrize("uri", ["package://drake_models/x.sdf", "model://x"])
+@pytest.mark.parametrize("nested", [False, True])
+def test_a_package_uri_is_refused_before_drake_would_download_it(tmp_path, uri, nested):
+    """Also one in a file the arm includes (only the named file was read)."""
+    include = f"<include><uri>{uri}</uri></include>"
+    if nested:
+        (tmp_path / "part.sdf").write_text(
+            f'<sdf version="1.9"><model name="p">{include}</model></sdf>'
+        )
+        include = "<include><uri>part.sdf</uri></include>"
     task = _arm_copy(tmp_path, lambda t: t.replace("</model>", include + "</model>"))
-    with pytest.raises(ValueError, match="names a package:// URI"):
+    with pytest.raises(ValueError, match=r"names a package:// or model:// URI"):
         build_reach_diagram(diagrams.task_config(task), camera=False)
 
 

@@ -328,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--meshcat", action="store_true", help="play the episodes in Meshcat")
     parser.add_argument(
         "--target-from", type=Path, metavar="IMAGE_RUN",
-        help="a state model acts on IMAGE_RUN's encoder's estimate of the target, not the truth",
+        help="a state model acts on IMAGE_RUN's encoder's estimate of the target, not the truth "
+        "(default: the truth)%(default).0s",
     )  # fmt: skip
     parser.add_argument(
         "--target-model", type=_model_choice, default="best", help="IMAGE_RUN's model"
@@ -336,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--env", metavar="TASK",
         help="act on another arm than the run's, zero-shot: a task or a task file (the "
-        "*-any-arm models only; default: the run's own task)",
+        "*-any-arm models only; default: the run's own task)%(default).0s",
     )  # fmt: skip
     args = parser.parse_args(argv)
     for name in ("export", "video"):  # relative names go into the run folder
@@ -345,6 +346,9 @@ def main(argv: list[str] | None = None) -> int:
             setattr(args, name, args.run_dir / path)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
+    if not args.run_dir.is_dir():  # before evaluate's imports: a mistyped path says so at once
+        print(f"error: run folder {args.run_dir} does not exist", file=sys.stderr)
+        return 2
     try:
         summary = evaluate(
             args.run_dir,
@@ -359,7 +363,7 @@ def main(argv: list[str] | None = None) -> int:
             target_model=args.target_model,
             env=args.env,
         )
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, OSError) as error:  # OSError: e.g. an --export path that cannot be
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(

@@ -97,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         help="best_model.zip and final_model.zip too, without optimiser states",
     )
     args = parser.parse_args(argv)
+    if not args.grid_dir.is_dir():
+        print(f"error: {args.grid_dir} does not exist", file=sys.stderr)
+        return 2
     exported = 0
     for config in sorted(args.grid_dir.rglob(CONFIG)):
         try:

@@ -80,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--iqm", action="store_true", help="rliable IQM with bootstrap CIs")
     args = parser.parse_args(argv)
     args.out = args.out or args.run_dir
+    if not args.run_dir.is_dir():
+        print(f"error: {args.run_dir} does not exist", file=sys.stderr)
+        return 2
     try:
         summary = report(args.run_dir, args.out, args.window, args.threshold, args.iqm)
     except (FileNotFoundError, ValueError, RuntimeError) as error:

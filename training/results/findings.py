@@ -45,6 +45,12 @@ def _early(runs: list[Run], env: str, label: str, up_to: int) -> np.ndarray:
     )
 
 
+def _mark(runs: list[Run], task: str, *labels: str) -> str:
+    """``budget_mark`` of the shortest budget among those cells' runs (none: no mark)."""
+    budgets = [r.budget for r in runs if r.env == task and r.label in labels]
+    return budget_mark(min(budgets, default=paper.BUDGET))
+
+
 def _compare(a: np.ndarray, b: np.ndarray, claim: str) -> tuple[str, str]:
     """(test, verdict) of a claim about two groups: ``same``, ``less`` (a < b) or ``greater``."""
     if len(a) < MIN_SEEDS or len(b) < MIN_SEEDS:
@@ -80,14 +86,18 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
     for claim, task, a, b, kind in paper.COMPARISONS:
         x, y = _finals(runs, task, a, window), _finals(runs, task, b, window)
-        add(claim, f"{a} {describe(x)} vs {b} {describe(y)}", *_compare(x, y, kind))
+        test, verdict = _compare(x, y, kind)
+        add(claim, f"{a} {describe(x)} vs {b} {describe(y)}", test,
+            verdict + _mark(runs, task, a, b))  # fmt: skip
     until = paper.EARLY_UNTIL
     x, y = _early(runs, "iiwa", "cnn-gn", until), _early(runs, "iiwa", "cnn-mlp", until)
+    test, verdict = _compare(x, y, "greater")
     add(
         f"3D: CNN-GN learns faster than CNN-MLP until ~{until // 1000}k steps "
         f"(mean return up to {until // 1000}k)",
         f"cnn-gn {describe(x)} vs cnn-mlp {describe(y)}",
-        *_compare(x, y, "greater"),
+        test,
+        verdict + _mark(runs, "iiwa", "cnn-gn", "cnn-mlp"),
     )
     target, within, (low, high) = paper.NEAR_OPTIMAL
     for model in ("gn", "mlp"):
@@ -98,6 +108,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ]
         at = np.array([_mean_between(r.curve, low, high) for r in group])
         verdict = _band_verdict(at, abs(at.mean() - target) <= within if len(at) else False)
+        verdict += _mark(group, "iiwa", model)
         add(f"3D: {model.upper()} near {target} after {low // 1000}-{high // 1000}k steps",
             describe(at),
             f"mean at {low // 1000}k-{high // 1000}k within {within} of {target} (about the "
@@ -112,6 +123,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
     )
     low, high = paper.SUCCESS_BAND
     verdict = _band_verdict(success, low <= success.mean() <= high if len(success) else False)
+    verdict += _mark([r for r in runs if r.finished], "iiwa", "cnn-gn")
     ours = f"{success.mean():.0%} ({seeds_text(len(success))})" if len(success) else "-"
     add("3D: CNN-GN reaches the target in ~85 % of episodes", ours,
         f"within {100 * low:.0f}-{100 * high:.0f} %", verdict)  # fmt: skip
