@@ -61,6 +61,18 @@ def test_a_symlinked_record_is_not_exported(tmp_path, capsys, tiny_run):
     assert not (tmp_path / "out" / "linked").exists()
 
 
+def test_a_fifo_among_the_tensorboard_files_is_refused_not_read(tmp_path, capsys, tiny_run):
+    """Regression: TensorBoard's reader blocked on it for ever."""
+    import os
+
+    grid = tmp_path / "grid"
+    run = tiny_run(grid, "fifo")
+    os.mkfifo(run.tensorboard / "events.out.tfevents.0.fifo")
+    assert main([str(grid), str(tmp_path / "out")]) == 0
+    captured = capsys.readouterr()
+    assert "exported 0 runs" in captured.out and "is not a plain file" in captured.err
+
+
 @pytest.mark.parametrize("link", ["eval.csv", "monitor"])
 def test_nothing_is_written_through_a_link_in_the_destination(tmp_path, capsys, link, tiny_run):
     """A results folder in git can carry a link (a pulled commit): eval.csv -> a file outside,

@@ -22,8 +22,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from training.files import atomic_path, write_text_atomic
+from training.files import atomic_path, check_plain_file, write_text_atomic
 from training.runs.folder import ABANDONED, CONFIG, RunFolder
+
+MAX_EVENTS_BYTES = 2**28  # a run's TensorBoard file: about 100 kB at 400k steps
 
 
 def scalars(run: RunFolder) -> pd.DataFrame:
@@ -32,6 +34,7 @@ def scalars(run: RunFolder) -> pd.DataFrame:
 
     frames = []
     for events in sorted(run.tensorboard.glob("events.*")):
+        check_plain_file(events, MAX_EVENTS_BYTES)  # not a FIFO, a device or GiBs
         accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
         accumulator.Reload()
         for tag in accumulator.Tags()["scalars"]:

@@ -43,6 +43,7 @@ def save_model(model: EncoderPPO, path: Path) -> None:
 def save_policy_only(source: Path, target: Path) -> None:
     """A copy of a model zip without the optimisers' states (two thirds of an image model's
     zip): enough for ``load_policy`` (evaluation, export, video), not for resuming."""
+    _read_data(source)  # a plain file whose members are of bounded size
     try:
         with zipfile.ZipFile(source) as archive, atomic_path(target) as tmp:
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as slim:
