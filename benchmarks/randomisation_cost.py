@@ -1,7 +1,7 @@
 """What domain randomisation costs in env steps/s: the camera envs with and without
 ``randomise=True``, in one process, timed in turns (off, on, off, on, ...) in the same run.
 
-    python benchmarks/randomisation_cost.py [--steps 600] [--turns 9]
+    python benchmarks/randomisation_cost.py [--steps 600] [--turns 15]
 
 Episodes are cut at a set length (a reset every L steps): the cost is per episode, so it
 depends on how long episodes are. The lengths: the task's limit (what random actions give) and
@@ -9,7 +9,7 @@ a trained policy's mean evaluation episode (planar CNN-MLP at 375k steps: 61; ii
 the authors' scene at 225k: 220; their eval.csv). Rates are steps per second of this
 process's CPU time (``time.process_time``: llvmpipe renders in this thread), so that other jobs
 on the machine do not enter them; each is the median of ``--turns`` turns of ``--steps`` steps,
-the two envs taking turns.
+the two envs taking turns, and the cost is the median (and quartiles) of the turns' ratios.
 """
 
 from __future__ import annotations
@@ -38,14 +38,30 @@ def steps_per_second(env: diagrams.ReachEnv, steps: int, length: int) -> float:
     return steps / (time.process_time() - start)
 
 
+def reset_costs(env: diagrams.ReachEnv, resets: int) -> tuple[float, float]:
+    """CPU ms per reset: (mean over all, mean over those that reconfigure the scene)."""
+    every = env.config.randomise.reconfigure_every
+    times = []
+    env.reset(seed=1)
+    for _ in range(resets):
+        start = time.process_time()
+        env.reset()
+        times.append(1e3 * (time.process_time() - start))
+    reconfiguring = times[every - 1 :: every] if env.look is not None else []
+    return float(np.mean(times)), float(np.mean(reconfiguring)) if reconfiguring else np.nan
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=600)
-    parser.add_argument("--turns", type=int, default=9)
+    parser.add_argument("--turns", type=int, default=15)
     args = parser.parse_args()
     print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    print("| task | episode length | steps per CPU-s, plain | randomised | cost |")
+    print(
+        "| task | episode length | steps per CPU-s, plain | randomised | cost: median (quartiles) |"
+    )
     print("|---|---|---|---|---|")
+    resets = []
     for task, lengths in LENGTHS.items():
         envs = {on: diagrams.ReachEnv(task, camera=True, randomise=on) for on in (False, True)}
         for env in envs.values():
@@ -56,10 +72,21 @@ def main() -> None:
                 for on, env in envs.items():
                     rates[on].append(steps_per_second(env, args.steps, length))
             plain, randomised = (float(np.median(rates[on])) for on in (False, True))
-            cost = 1 - randomised / plain
-            print(f"| {task} | {length} | {plain:.0f} | {randomised:.0f} | {cost:.1%} |")
+            costs = 1 - np.array(rates[True]) / np.array(rates[False])  # turn by turn
+            low, high = np.percentile(costs, [25, 75])
+            print(
+                f"| {task} | {length} | {plain:.0f} | {randomised:.0f} | "
+                f"{np.median(costs):.1%} ({low:.1%} to {high:.1%}) |"
+            )
+        plain, _ = reset_costs(envs[False], 50)
+        randomised, reconfiguring = reset_costs(envs[True], 50)
+        resets.append((task, plain, randomised, reconfiguring))
         for env in envs.values():
             env.close()
+    print("\n| task | CPU ms a reset, plain | randomised, mean | reconfiguring ones |")
+    print("|---|---|---|---|")
+    for task, plain, randomised, reconfiguring in resets:
+        print(f"| {task} | {plain:.1f} | {randomised:.1f} | {reconfiguring:.1f} |")
 
 
 if __name__ == "__main__":
