@@ -43,8 +43,11 @@ def _lights(config: CameraConfig) -> list[LightParameter]:
 
 
 def camera_pose(config: CameraConfig) -> RigidTransform:
-    """X_WC: above the origin looking down -z, image x along world +x, image rows along -y."""
-    return RigidTransform(RollPitchYaw(np.pi, 0.0, 0.0), [0.0, 0.0, config.height])
+    """X_WC: above the origin looking down -z, image x along world +x, image rows along -y;
+    moved by the camera's ``offset`` and turned by its ``tilt`` (zero unless a shift sets them)."""
+    down = RollPitchYaw(np.pi, 0.0, 0.0).ToRotationMatrix()
+    tilt = RollPitchYaw(*np.radians(config.tilt), 0.0).ToRotationMatrix()
+    return RigidTransform(down @ tilt, np.array([0.0, 0.0, config.height]) + config.offset)
 
 
 def camera_info(config: CameraConfig) -> CameraInfo:

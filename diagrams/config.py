@@ -54,11 +54,18 @@ class CameraConfig:
     # authors' 2D one. Check a new scene's with `python -m training.encoder_probe --env TASK`.
     pixel_mean: float = 0.885
     pixel_std: float = 0.14
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # metres along world x, y, z
+    tilt: tuple[float, float] = (0.0, 0.0)  # degrees about the camera's own x and y axes
 
     def __post_init__(self) -> None:
         check_fields(self)
         _finite(self)
         _positive(self, "height", "view_half_width", "width_px", "height_px", "pixel_std")
+        if max(map(abs, self.offset)) > 1.0 or max(map(abs, self.tilt)) > 30.0:
+            raise ValueError(
+                f"camera offset (at most 1 m a coordinate) or tilt (at most 30 degrees) out of "
+                f"range: offset {list(self.offset)}, tilt {list(self.tilt)}"
+            )
 
     @property
     def fov_y(self) -> float:

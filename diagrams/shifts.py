@@ -61,6 +61,20 @@ def _floor(sdf: str) -> Callable[[TaskConfig], TaskConfig]:
     return change
 
 
+GREEN_TARGETS = {
+    "target_disc.sdf": "target_disc_green.sdf",
+    "target_cube.sdf": "target_cube_green.sdf",
+}
+
+
+def _green_target(task: TaskConfig) -> TaskConfig:
+    """The shipped target in green instead of red (another target is left as it is)."""
+    name = task.target_sdf.rsplit("/", 1)[-1]
+    if name not in GREEN_TARGETS:
+        return task
+    return task.replace(target_sdf=task.target_sdf.removesuffix(name) + GREEN_TARGETS[name])
+
+
 def _distractors(task: TaskConfig) -> TaskConfig:
     """Three flat blocks in view: on the floor, or below the arm's plane where there is none."""
     blocks = "distractors_floor.sdf" if has_floor(task) else "distractors_below.sdf"
@@ -99,6 +113,17 @@ SHIFTS: dict[str, Shift] = {
         Shift("tiled floor", "a floor of concrete tiles", _floor("floor_tiles_wide.sdf")),
         Shift("camera 5 cm higher", "the same lens 5 cm higher", _higher(0.05)),
         Shift("wider lens", "a field of view 5 % wider", _wider(1.05)),
+        Shift(
+            "camera 5 cm sideways",
+            "the camera moved 5 cm along x",
+            _camera(offset=(0.05, 0.0, 0.0)),
+        ),
+        Shift(
+            "camera tilted",
+            "the camera tilted 3 degrees about its x axis",
+            _camera(tilt=(3.0, 0.0)),
+        ),
+        Shift("green target", "the target green instead of red", _green_target),
         Shift("distractors", "three flat blocks in view", _distractors),
     )
 }

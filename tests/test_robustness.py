@@ -5,6 +5,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from diagrams.camera import project
 from diagrams.config import task_config
 from diagrams.shifts import SHIFTS, changes_the_scene, shift
 from tests.helpers import trained_run
@@ -21,10 +22,17 @@ def test_a_shift_changes_the_scene_or_the_image_only():
     higher = shift("camera 5 cm higher").scene(iiwa).camera
     assert higher.height == pytest.approx(iiwa.camera.height + 0.05)
     assert higher.fov_y == pytest.approx(iiwa.camera.fov_y)  # the same lens
-    for name in SHIFTS:  # the targets and the arm stay
+    for name in SHIFTS:  # the targets' places and the arm stay
         moved = SHIFTS[name].scene(iiwa)
-        assert (moved.robot_sdf, moved.target_sdf, moved.target_radius) == (
-            iiwa.robot_sdf, iiwa.target_sdf, iiwa.target_radius)  # fmt: skip
+        assert (moved.robot_sdf, moved.target_radius) == (iiwa.robot_sdf, iiwa.target_radius)
+        assert moved.target_sdf == iiwa.target_sdf or name == "green target"
+    assert shift("green target").scene(planar).target_sdf.endswith("target_disc_green.sdf")
+    assert shift("green target").scene(iiwa).target_sdf.endswith("target_cube_green.sdf")
+    # The camera moved or turned: the world origin lands elsewhere in the image.
+    for name, moved_px in (("camera 5 cm sideways", (-0.05, 0)), ("camera tilted", (0, 1))):
+        camera = shift(name).scene(iiwa).camera
+        before, after = project(iiwa.camera, np.zeros(3)), project(camera, np.zeros(3))
+        assert np.sign(after - before).tolist() == np.sign(moved_px).tolist(), name
     assert not changes_the_scene(shift("sun"), iiwa)  # lit by a sun already
     assert changes_the_scene(shift("sun"), planar) and changes_the_scene(shift("darker"), planar)
     grey = np.full((4, 4), 200, np.uint8)
