@@ -190,7 +190,7 @@ class TaskConfig:
         _finite(self)
         _positive(self, "control_period", "plant_time_step", "velocity_gain", "max_steps")
         _positive(self, "success_distance", "target_scale", "angle_scale")
-        _within(self, "velocity_gain", 0.0, 1e6)
+        _within(self, "velocity_gain", 0.0, 1e12)  # (1e9 diverges: the tests of the guard)
         _within(self, "success_bonus", -1e6, 1e6)
         for name in ("target_scale", "angle_scale", "velocity_scale"):
             if getattr(self, name) is not None:
