@@ -264,3 +264,16 @@ def test_a_grid_takes_any_task_and_a_range_of_seeds(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--env", "panda", "--models", "gn", "--seeds", "4-1", "--out", out])
     assert "'4-1' names no seed" in capsys.readouterr().err
+
+
+def test_a_grid_checks_its_init_from_before_anything_runs(tmp_path, capsys, tiny_run):
+    """As training.train does: a source that is missing, or of another model, is one line and
+    nothing is made (the grid did not check it, and every trial failed in its worker)."""
+    out = tmp_path / "grid"
+    args = ["--env", "planar", "--models", "gn", "--out", str(out), "--set"]
+    assert main([*args, f"init_from={tmp_path / 'nowhere'}"]) == 2
+    assert "nowhere" in capsys.readouterr().err
+    source = tiny_run(tmp_path / "runs", "mlp-run")  # a planar MLP
+    assert main([*args, f"init_from={source.path}"]) == 2
+    assert f"--init-from {source.path} has model 'mlp', this run 'gn'" in capsys.readouterr().err
+    assert not out.exists()

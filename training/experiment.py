@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from models.variants import VARIANTS
-from training.runs.folder import RunFolder, Status, trial_state
+from training.runs.folder import RunFolder, Status, init_source, trial_state
 from training.settings.config import (
     SUB_CONFIGS,
     TRAIN_PRESETS,
@@ -295,7 +295,12 @@ def main(argv: list[str] | None = None) -> int:
             "workers": args.cpus_per_trial,
             **settings,
         }
+        if settings.get("init_from") is not None:  # as the folder it names, from any worker
+            settings["init_from"] = str(Path(settings["init_from"]).resolve())
         configs = trials(variants, args.seeds, args.steps, **settings)
+        for config in configs:  # before Ray starts or a folder is made, as training.train does
+            if config.init_from is not None:
+                init_source(config)
     except (ValueError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
