@@ -35,8 +35,13 @@ def _lights(config: CameraConfig) -> list[LightParameter]:
     """
     if not config.sun:
         return []  # RenderEngineVtk's default: one headlight, flat colours seen from above
+    return _sun_and_fill([0.35, 0.25, -1.0], 0.85)
+
+
+def _sun_and_fill(direction: list[float], intensity: float) -> list[LightParameter]:
+    """A directional light fixed in the world and a 0.35 headlight that softens its shading."""
     sun = LightParameter(
-        type="directional", frame="world", direction=[0.35, 0.25, -1.0], intensity=0.85
+        type="directional", frame="world", direction=direction, intensity=intensity
     )
     fill = LightParameter(type="directional", frame="camera", direction=[0, 0, 1], intensity=0.35)
     return [sun, fill]
@@ -71,11 +76,7 @@ def randomised_lights(intensity: float, tilt: float, azimuth: float) -> list[Lig
     0.35 headlight (a randomised scene's; ``diagrams.randomise``)."""
     tilt, azimuth = np.radians(tilt), np.radians(azimuth)
     direction = [np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), -np.cos(tilt)]
-    sun = LightParameter(
-        type="directional", frame="world", direction=direction, intensity=intensity
-    )
-    fill = LightParameter(type="directional", frame="camera", direction=[0, 0, 1], intensity=0.35)
-    return [sun, fill]
+    return _sun_and_fill(direction, intensity)
 
 
 def make_renderer(config: CameraConfig, lights: list[LightParameter] | None = None):

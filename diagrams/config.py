@@ -76,11 +76,6 @@ Range = tuple[float, float]
 MAX_DISTRACTORS = 3  # the blocks of sdf/distractors_random.sdf
 
 
-def texture(name: str) -> Path:
-    """A floor texture's path: a file name under sdf/, or an absolute path."""
-    return Path(name) if Path(name).is_absolute() else sdf.DIR / name
-
-
 @dataclass(frozen=True)
 class RandomiseConfig:
     """What a randomised scene draws at each episode's start (a task file's ``[randomise]``
@@ -131,7 +126,7 @@ class RandomiseConfig:
                 f"randomise.reconfigure_every must be 0 or more, got {self.reconfigure_every}"
             )
         for floor in self.floors:
-            if floor != "plain" and not (floor.endswith(".png") and texture(floor).is_file()):
+            if floor != "plain" and not (floor.endswith(".png") and _shipped(floor)):
                 raise ValueError(
                     f"randomise.floors: {floor!r} is neither 'plain' nor a PNG texture (a file "
                     f"name under {sdf.DIR}, or an absolute path)"
@@ -190,13 +185,13 @@ class TaskConfig:
         _finite(self)
         _positive(self, "control_period", "plant_time_step", "velocity_gain", "max_steps")
         _positive(self, "success_distance", "target_scale", "angle_scale")
-        _within(self, "velocity_gain", 0.0, 1e12)  # (1e9 diverges: the tests of the guard)
-        _within(self, "success_bonus", -1e6, 1e6)
-        for name in ("target_scale", "angle_scale", "velocity_scale"):
-            if getattr(self, name) is not None:
-                _within(self, name, 1e-6, 1e6)
         if self.velocity_scale is not None:
             _positive(self, "velocity_scale")
+        check_within(self, "velocity_gain", "(0", "1e12]")  # (1e9 diverges: the guard's tests)
+        check_within(self, "success_bonus", "[-1e6", "1e6]")
+        for name in ("target_scale", "angle_scale", "velocity_scale"):
+            if getattr(self, name) is not None:
+                check_within(self, name, "[1e-6", "1e6]")
         steps = self.control_period / self.plant_time_step
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise ValueError(
@@ -390,6 +385,15 @@ def _describe(hint: Any) -> str:
     return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
 
 
+def _shipped(name: str) -> bool:
+    """Whether ``sdf.path`` finds ``name`` (a file name under sdf/, or an absolute path)."""
+    try:
+        sdf.path(name)
+    except FileNotFoundError:
+        return False
+    return True
+
+
 def _finite(config: Any) -> None:
     """Raise a ValueError naming the first float field (or float in a tuple) that is not
     finite: NaN or infinite settings surface only later, as a policy that is no longer finite."""
@@ -400,12 +404,16 @@ def _finite(config: Any) -> None:
             raise ValueError(f"{type(config).__name__}.{field.name} must be finite, got {value!r}")
 
 
-def _within(config: Any, name: str, low: float, high: float) -> None:
+def check_within(config: Any, name: str, low: str, high: str, label: str | None = None) -> None:
+    """Raise a ValueError unless the setting ``name`` is finite and in the interval ``low``,
+    ``high`` (written "(0", "1]"); the message calls it ``label`` (default: Class.name)."""
     value = getattr(config, name)
-    if not low <= value <= high:
-        raise ValueError(
-            f"{type(config).__name__}.{name} must be within [{low:g}, {high:g}], got {value!r}"
-        )
+    lo, hi = float(low[1:]), float(high[:-1])
+    above = value > lo if low[0] == "(" else value >= lo
+    below = value < hi if high[-1] == ")" else value <= hi
+    if not (math.isfinite(value) and above and below):
+        label = label or f"{type(config).__name__}.{name}"
+        raise ValueError(f"{label} must be in {low}, {high}, got {value}")
 
 
 def _positive(config: Any, *names: str) -> None:

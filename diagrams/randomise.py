@@ -36,13 +36,19 @@ from pydrake.geometry import (
     Shape,
     Sphere,
 )
-from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.systems.framework import Context
 from pydrake.systems.sensors import ImageIo
 
+import sdf
 from diagrams.builder import ReachDiagram
-from diagrams.camera import RENDERER, GreyscaleImage, make_renderer, randomised_lights
-from diagrams.config import RandomiseConfig, TaskConfig, texture
+from diagrams.camera import (
+    RENDERER,
+    GreyscaleImage,
+    camera_pose,
+    make_renderer,
+    randomised_lights,
+)
+from diagrams.config import RandomiseConfig, TaskConfig
 from diagrams.shifts import BELOW, has_floor
 
 STREAMS = ("light", "floor", "arm", "target", "camera", "distractors", "pixels")
@@ -108,7 +114,7 @@ def texture_luma(name: str) -> float:
     """A floor texture's mean grey, in [0, 1]; a plain floor's is 1 (its grey is its tint)."""
     if name == "plain":
         return 1.0
-    return luma(np.asarray(ImageIo().Load(str(texture(name))).data)[..., :3].mean((0, 1)) / 255)
+    return luma(np.asarray(ImageIo().Load(str(sdf.path(name))).data)[..., :3].mean((0, 1)) / 255)
 
 
 def draw_appearance(
@@ -214,7 +220,6 @@ class SceneRandomiser:
                     f"randomise.target_size scales box, cylinder and sphere targets; "
                     f"{reach.config.target_sdf} has a {type(self._shapes[g]).__name__}"
                 )
-        self._camera_pose = self._camera.default_X_PB()
         self._target_rgb = self._rgb(self._target[0])
         self._streams: dict[str, np.random.Generator] = {}
         self._episode = 0
@@ -244,11 +249,12 @@ class SceneRandomiser:
         if appearance is not None:
             self._reconfigure(graph_context, appearance)
         self._place_blocks(self._reach.plant.GetMyMutableContextFromRoot(root), look.distractors)
-        tilt = RollPitchYaw(*np.radians(look.camera_tilt), 0.0).ToRotationMatrix()
-        pose = RigidTransform(
-            self._camera_pose.rotation() @ tilt, self._camera_pose.translation() + look.camera_shift
-        )
-        self._camera.SetX_PB(self._camera.GetMyMutableContextFromRoot(root), pose)
+        camera = self._reach.config.camera
+        moved = dataclasses.replace(
+            camera, offset=tuple(camera.offset + look.camera_shift),
+            tilt=tuple(camera.tilt + look.camera_tilt),
+        )  # fmt: skip
+        self._camera.SetX_PB(self._camera.GetMyMutableContextFromRoot(root), camera_pose(moved))
         seed = int(self._streams["pixels"].integers(2**31))
         grey = self._grey.GetMyMutableContextFromRoot(root)
         self._grey.set_pixels(grey, look.noise, look.blur, seed)
@@ -299,7 +305,7 @@ class SceneRandomiser:
             if properties.HasProperty("phong", "diffuse_map"):
                 properties.RemoveProperty("phong", "diffuse_map")
             if floor != "plain":
-                properties.AddProperty("phong", "diffuse_map", str(texture(floor)))
+                properties.AddProperty("phong", "diffuse_map", str(sdf.path(floor)))
         self._scene_graph.RemoveRole(context, self._source, geometry, Role.kPerception)
         self._scene_graph.AssignRole(context, self._source, geometry, properties)
 

@@ -81,8 +81,8 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ours = _finals(runs, task, model, window)
         low, high = t_interval(ours)
         test = "-" if np.isnan(low) else f"95 % t-interval [{low:.1f}, {high:.1f}]"
-        budgets = [r.budget for r in runs if r.env == task and r.label == model and r.finished]
-        verdict = against_paper(ours, mean) + budget_mark(min(budgets, default=paper.BUDGET))
+        finished = [r for r in runs if r.finished]
+        verdict = against_paper(ours, mean) + _mark(finished, task, model)
         add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
     for claim, task, a, b, kind in paper.COMPARISONS:
         x, y = _finals(runs, task, a, window), _finals(runs, task, b, window)

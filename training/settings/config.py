@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from diagrams.config import TASKS, TaskConfig, check_fields, from_dict, task_config
+from diagrams.config import TASKS, TaskConfig, check_fields, check_within, from_dict, task_config
 from diagrams.config import parse_settings as parse_task_settings
 from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
 from models.variants import IMAGE_SIZE, PolicyOptions, check_ablations, variant
@@ -340,14 +340,9 @@ def _check(what: str, value: str, valid: tuple[str, ...]) -> None:
 
 
 def _within(config: Any, name: str, low: str, high: str) -> None:
-    """Raise a ValueError unless the setting is finite and in the interval "(0" .. "1]"."""
-    value = getattr(config, name)
-    lo, hi = float(low[1:]), float(high[:-1])
-    above = value > lo if low[0] == "(" else value >= lo
-    below = value < hi if high[-1] == ")" else value <= hi
-    if not (math.isfinite(value) and above and below):
-        owner = {PPOConfig: "ppo.", EncoderConfig: "encoder."}.get(type(config), "")
-        raise ValueError(f"{owner}{name} must be in {low}, {high}, got {value}")
+    """``check_within``, the setting named as on the command line (``ppo.gamma``)."""
+    owner = {PPOConfig: "ppo.", EncoderConfig: "encoder."}.get(type(config), "")
+    check_within(config, name, low, high, f"{owner}{name}")
 
 
 def _at_least_one(config: Any, *names: str) -> None:
