@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch as th
 
-MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
+MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp", "gn-any-arm", "cnn-gn-any-arm")
 ARGS = [
     "--env", "planar", "--steps", "512", "--n-envs", "4", "--workers", "0",
     "--set", "n_steps=64", "--set", "batch_size=64", "--set", "eval_every=512",

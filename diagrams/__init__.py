@@ -20,6 +20,7 @@ _LAZY = {
     "build_reach_diagram": "diagrams.builder",
     "ReachEnv": "diagrams.env",
     "KinematicGraph": "diagrams.kinematic_graph",
+    "PaddedArm": "diagrams.padded_arm",
 }
 
 
@@ -48,6 +49,7 @@ __all__ = [
     "TASKS",
     "CameraConfig",
     "KinematicGraph",
+    "PaddedArm",
     "RandomiseConfig",
     "ReachDiagram",
     "ReachEnv",

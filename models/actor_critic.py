@@ -31,6 +31,10 @@ class ActorCritic(nn.Module):
     [GCN(V)_i || v_i]: nodes with the same neighbourhood (both of 2 nodes; the first two of 3,
     with the last joint's edges to all) get the same embedding from D^-1/2 (A+I) D^-1/2 V,
     whatever their states, and a shared head would give them the same action.
+
+    ``arm_graphs``: (adjacencies (arms, n, n), node masks (arms, n)) of a run on several arms,
+    padded to n nodes (``models.graph.padded_adjacencies``); each sample then goes through its
+    arm's graph (``arms``, its index) and the critic pools its arm's nodes only.
     """
 
     def __init__(
@@ -44,8 +48,13 @@ class ActorCritic(nn.Module):
         node_actions: bool = False,
         critic: str = "mlp",
         node_skip: bool = False,
+        arm_graphs: tuple[th.Tensor, th.Tensor] | None = None,
     ) -> None:
         super().__init__()
+        # Derived from the policy's options, so never saved: a model acts on any set of arms.
+        a_hats, masks = arm_graphs if arm_graphs is not None else (None, None)
+        self.register_buffer("arm_a_hats", a_hats, persistent=False)
+        self.register_buffer("arm_masks", masks, persistent=False)
         self.global_dim, self.node_dim, self.num_nodes = global_dim, node_dim, num_nodes
         self.node_actions, self.node_skip = node_actions, node_skip
         if actor == "gcn":
@@ -69,24 +78,37 @@ class ActorCritic(nn.Module):
         q = features[:, self.global_dim :].reshape(batch, self.num_nodes, self.node_dim)
         return th.cat([u[:, None, :].expand(batch, self.num_nodes, self.global_dim), q], dim=2)
 
-    def forward_actor(self, features: th.Tensor) -> th.Tensor:
+    def arm_graph(self, arms: th.Tensor | None) -> tuple[th.Tensor | None, th.Tensor | None]:
+        """The adjacency (B, n, n) and node mask (B, n) of each sample's arm; (None, None) on
+        one arm (the fixed graph)."""
+        if arms is None:
+            return None, None
+        return self.arm_a_hats[arms], self.arm_masks[arms]
+
+    def forward_actor(self, features: th.Tensor, arms: th.Tensor | None = None) -> th.Tensor:
         if self.gcn is None:
             return self.actor_mlp(features)
         nodes = self.nodes(features)
-        embeddings = self.gcn(nodes)
+        embeddings = self.gcn(nodes, self.arm_graph(arms)[0])
         if not self.node_actions:
             return embeddings.mean(dim=1)
         if self.node_skip:
             embeddings = th.cat([embeddings, nodes], dim=2)
         return embeddings.flatten(1)
 
-    def forward_critic(self, features: th.Tensor) -> th.Tensor:
-        if self.critic_gcn is not None:
-            return self.critic_gcn(self.nodes(features)).mean(dim=1)
-        return self.critic(features)
+    def forward_critic(self, features: th.Tensor, arms: th.Tensor | None = None) -> th.Tensor:
+        if self.critic_gcn is None:
+            return self.critic(features)
+        a_hat, mask = self.arm_graph(arms)
+        embeddings = self.critic_gcn(self.nodes(features), a_hat)
+        if mask is None:
+            return embeddings.mean(dim=1)
+        return (embeddings * mask[:, :, None]).sum(dim=1) / mask.sum(dim=1, keepdim=True)
 
-    def forward(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        return self.forward_actor(features), self.forward_critic(features)
+    def forward(
+        self, features: th.Tensor, arms: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        return self.forward_actor(features, arms), self.forward_critic(features, arms)
 
 
 class SharedNodeHead(nn.Module):

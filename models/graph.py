@@ -37,8 +37,21 @@ class GCNLayer(nn.Module):
         return th.relu(th.matmul(a_hat, nodes @ self.linear.weight.T) + self.linear.bias)
 
 
+def padded_adjacencies(graphs: list[dict], num_nodes: int) -> tuple[th.Tensor, th.Tensor]:
+    """Each graph's ``normalized_adjacency``, zero-padded to ``num_nodes`` (a padded node
+    sends and receives nothing), stacked (arms, n, n); and each arm's node mask (arms, n)."""
+    a_hats = th.zeros(len(graphs), num_nodes, num_nodes)
+    masks = th.zeros(len(graphs), num_nodes)
+    for arm, graph in enumerate(graphs):
+        n = graph["num_nodes"]
+        a_hats[arm, :n, :n] = normalized_adjacency(**graph)
+        masks[arm, :n] = 1.0
+    return a_hats, masks
+
+
 class GCN(nn.Module):
-    """Two GCN layers with ReLU on a fixed graph; returns the node embeddings."""
+    """Two GCN layers with ReLU on a fixed graph (or a batch's own, ``a_hat`` (B, n, n));
+    returns the node embeddings."""
 
     def __init__(self, in_features: int, hidden: int, a_hat: th.Tensor) -> None:
         super().__init__()
@@ -46,5 +59,6 @@ class GCN(nn.Module):
         self.layer1 = GCNLayer(in_features, hidden)
         self.layer2 = GCNLayer(hidden, hidden)
 
-    def forward(self, nodes: th.Tensor) -> th.Tensor:
-        return self.layer2(self.layer1(nodes, self.a_hat), self.a_hat)
+    def forward(self, nodes: th.Tensor, a_hat: th.Tensor | None = None) -> th.Tensor:
+        a_hat = self.a_hat if a_hat is None else a_hat
+        return self.layer2(self.layer1(nodes, a_hat), a_hat)

@@ -12,14 +12,42 @@ from typing import Any
 
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.distributions import Distribution
+from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from models.actor_critic import ActorCritic, DedicatedNodeHeads, SharedNodeHead
 from models.encoder import ImageEncoder
-from models.graph import normalized_adjacency
+from models.graph import normalized_adjacency, padded_adjacencies
 from models.input_models import FEATURES_KEY, InputModels
 from models.variants import PolicyOptions
+
+# The observation of a run on several arms that names each sample's arm (an index into the
+# policy's ``graphs``).
+ARM_KEY = "arm"
+
+
+class MaskedDiagGaussian(DiagGaussianDistribution):
+    """SB3's diagonal Gaussian over a padded joint axis: a padded joint's action is 0, and it
+    adds nothing to the log-probability or the entropy, so it never receives a gradient."""
+
+    mask: th.Tensor  # (batch, joints): 1 for a joint of the sample's arm, 0 for padding
+
+    def proba_distribution(self, mean_actions, log_std, mask: th.Tensor):  # type: ignore[override]
+        super().proba_distribution(mean_actions, log_std)
+        self.mask = mask
+        return self
+
+    def log_prob(self, actions: th.Tensor) -> th.Tensor:
+        return (self.distribution.log_prob(actions) * self.mask).sum(dim=1)
+
+    def entropy(self) -> th.Tensor:
+        return (self.distribution.entropy() * self.mask).sum(dim=1)
+
+    def sample(self) -> th.Tensor:
+        return self.distribution.rsample() * self.mask
+
+    def mode(self) -> th.Tensor:
+        return self.distribution.mean * self.mask
 
 
 class ReachPolicy(ActorCriticPolicy):
@@ -32,6 +60,11 @@ class ReachPolicy(ActorCriticPolicy):
     by the joint count: the shared per-node head, one log std for all joints, a mean-pooled
     graph critic. Log std is learned and state-independent (initial 0); weights are orthogonal
     with gain sqrt(2), 0.01 for the action layer and 1 for the value layer, biases 0.
+
+    On several arms (``more_graphs``; any_arm variants only) the joint axis is the largest
+    arm's, each observation names its arm (``ARM_KEY``), and a padded joint neither sends nor
+    receives a message, enters no pooling, and gets no action and no gradient
+    (``MaskedDiagGaussian``). On one arm every computation is the one-arm policy's.
     """
 
     def __init__(
@@ -49,11 +82,13 @@ class ReachPolicy(ActorCriticPolicy):
                 f"model {options.variant!r} needs image observations (an env with camera)"
             )
         self.last_image_features: tuple[th.Tensor, th.Tensor] | None = None
-        if options.graph["num_nodes"] != action_space.shape[0]:
+        if options.num_nodes != action_space.shape[0]:
             raise ValueError(
-                f"graph has {options.graph['num_nodes']} nodes, the action space "
+                f"graph has {options.num_nodes} nodes, the action space "
                 f"{action_space.shape[0]} joints"
             )
+        if options.more_graphs and ARM_KEY not in observation_space.spaces:
+            raise ValueError(f"a policy on several arms needs the {ARM_KEY!r} observation")
         kwargs.update(
             features_extractor_class=InputModels,
             features_extractor_kwargs={
@@ -79,8 +114,11 @@ class ReachPolicy(ActorCriticPolicy):
 
     def _build_mlp_extractor(self) -> None:
         extractor = self.features_extractor
-        a_hat = None
-        if self.options.spec.actor == "gcn":
+        a_hat = arm_graphs = None
+        if self.options.more_graphs:
+            arm_graphs = padded_adjacencies(list(self.options.graphs), self.options.num_nodes)
+            a_hat = arm_graphs[0][0]
+        elif self.options.spec.actor == "gcn":
             a_hat = normalized_adjacency(**self.graph)
         self.mlp_extractor = ActorCritic(
             features_dim=self.features_dim,
@@ -92,9 +130,12 @@ class ReachPolicy(ActorCriticPolicy):
             node_actions=self.options.action_head != "pooled",
             critic="gcn" if self.options.spec.any_arm else "mlp",
             node_skip=self.options.spec.any_arm,
+            arm_graphs=arm_graphs,
         )
 
     def _build(self, lr_schedule) -> None:
+        if self.options.more_graphs:
+            self.action_dist = MaskedDiagGaussian(self.action_space.shape[0])
         self.encoder = (
             ImageEncoder(
                 pixel_mean=self.options.pixel_mean,
@@ -136,7 +177,29 @@ class ReachPolicy(ActorCriticPolicy):
         if self.uses_images and FEATURES_KEY not in obs:
             obs = {**obs, FEATURES_KEY: self.image_features(obs["image"])}
             self.last_image_features = (obs["image"], obs[FEATURES_KEY])
-        return super().forward(obs, deterministic)
+        arms = self._arms(obs)
+        if arms is None:
+            return super().forward(obs, deterministic)
+        latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs), arms)
+        distribution = self._arm_distribution(latent_pi, arms)
+        actions = distribution.get_actions(deterministic=deterministic)
+        return actions, self.value_net(latent_vf), distribution.log_prob(actions)
+
+    def evaluate_actions(self, obs, actions: th.Tensor):
+        arms = self._arms(obs)
+        if arms is None:
+            return super().evaluate_actions(obs, actions)
+        latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs), arms)
+        distribution = self._arm_distribution(latent_pi, arms)
+        return self.value_net(latent_vf), distribution.log_prob(actions), distribution.entropy()
+
+    def _arms(self, obs) -> th.Tensor | None:
+        """Each sample's arm (B,) on several arms; None on one."""
+        return obs[ARM_KEY].long().view(-1) if self.options.more_graphs else None
+
+    def _arm_distribution(self, latent_pi: th.Tensor, arms: th.Tensor) -> MaskedDiagGaussian:
+        mask = self.mlp_extractor.arm_masks[arms]
+        return self.action_dist.proba_distribution(self.action_net(latent_pi), self.log_std, mask)
 
     def extract_features(self, obs, features_extractor=None) -> th.Tensor:
         obs = dict(obs)
@@ -148,11 +211,15 @@ class ReachPolicy(ActorCriticPolicy):
     # ActorCriticPolicy's get_distribution and predict_values call BaseModel.extract_features
     # directly, past the override above; these two route them through it.
     def get_distribution(self, obs) -> Distribution:
-        latent_pi = self.mlp_extractor.forward_actor(self.extract_features(obs))
-        return self._get_action_dist_from_latent(latent_pi)
+        arms = self._arms(obs)
+        latent_pi = self.mlp_extractor.forward_actor(self.extract_features(obs), arms)
+        if arms is None:
+            return self._get_action_dist_from_latent(latent_pi)
+        return self._arm_distribution(latent_pi, arms)
 
     def predict_values(self, obs) -> th.Tensor:
-        return self.value_net(self.mlp_extractor.forward_critic(self.extract_features(obs)))
+        features = self.extract_features(obs)
+        return self.value_net(self.mlp_extractor.forward_critic(features, self._arms(obs)))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

@@ -79,6 +79,13 @@ def variant(name: str) -> Variant:
     return VARIANTS[name]
 
 
+# Why a model other than the *-any-arm ones acts on one arm only.
+SIZED_BY_JOINTS = (
+    "cannot act on another arm: parts of it are sized by the joint count of the arm it was "
+    "trained on (only the *-any-arm models are not)"
+)
+
+
 def check_ablations(model: str, input_models: bool | None, node_actions: str) -> None:
     """Raise a ValueError naming what a model cannot take: the ablations apply to the graph
     models only."""
@@ -108,8 +115,9 @@ def graph_dict(graph: Any) -> dict:
 @dataclass(frozen=True)
 class PolicyOptions:
     """What ``models.ReachPolicy`` is built from, as PPO's ``policy_kwargs`` (``kwargs()``),
-    saved with the model: the variant by name, the env's kinematic graph, the ablations, the
-    image normalisation (the task camera's) and the encoder's objective."""
+    saved with the model: the variant by name, the env's kinematic graph (and, training on
+    several arms, the others' in ``more_graphs``), the ablations, the image normalisation (the
+    task camera's) and the encoder's objective."""
 
     variant: str
     graph: Any  # a KinematicGraph or graph_dict's form; kept in that form
@@ -118,11 +126,27 @@ class PolicyOptions:
     pixel_mean: float = PIXEL_MEAN
     pixel_std: float = PIXEL_STD
     encoder_objective: str = DEFAULT_OBJECTIVE  # what the encoder's head predicts
+    # The other arms' graphs of a run on several arms: each sample names its arm (the "arm"
+    # observation, an index into ``graphs``), the joint axis padded to the largest.
+    more_graphs: tuple = ()
 
     def __post_init__(self) -> None:
         check_ablations(self.variant, self.input_models, self.node_actions)
         objective(self.encoder_objective)
         object.__setattr__(self, "graph", graph_dict(self.graph))
+        object.__setattr__(self, "more_graphs", tuple(graph_dict(g) for g in self.more_graphs))
+        if self.more_graphs and not self.spec.any_arm:
+            raise ValueError(f"model {self.variant!r} {SIZED_BY_JOINTS}")
+
+    @property
+    def graphs(self) -> tuple[dict, ...]:
+        """Every arm's graph: ``graph`` first."""
+        return (self.graph, *self.more_graphs)
+
+    @property
+    def num_nodes(self) -> int:
+        """The joint axis: the largest arm's joint count."""
+        return max(g["num_nodes"] for g in self.graphs)
 
     @property
     def spec(self) -> Variant:

@@ -57,6 +57,17 @@ def test_named_grids_expand_to_their_trials_seed_by_seed():
     ]
 
 
+def test_the_transfer_grid_trains_one_policy_on_two_arms_beside_the_single_arm_cells():
+    configs = trials(GRIDS["transfer-planar"], seeds=3, steps=1000)
+    assert [c.name for c in configs[:3]] == [
+        "planar+planar3-gn-any-arm-table1-seed0",
+        "planar3-gn-any-arm-table1-seed0",
+        "planar3-mlp-table1-seed0",
+    ]
+    assert [t.name for t in configs[0].tasks] == ["planar", "planar3"]
+    assert len(configs) == 9
+
+
 @pytest.mark.slow
 def test_a_grid_without_an_address_runs_its_own_ray_beside_a_running_cluster(tmp_path):
     """Regression: with a cluster on the machine (as `ray start` leaves one), ray.init() without

@@ -205,7 +205,7 @@ def evaluate(
             raise ValueError("--env and --target-from: one at a time")
         task = task_config(env, ENV_PRESET[config.preset])
         other_arm = not same_arm(config.task, task)
-        config = dataclasses.replace(config, env=str(env), task=task)
+        config = dataclasses.replace(config, env=str(env), task=task, more_tasks=())
     images = variant(config.model).uses_images
     path = model_path(run, which)
     reach = build_reach_diagram(config.task, camera=False)

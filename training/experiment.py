@@ -79,6 +79,15 @@ GRIDS: dict[str, list[dict]] = {
         *_cells(("gn",), node_actions="shared"),
         *_cells(("gn",), node_actions="dedicated"),
     ],
+    # Not the paper's: one graph policy across arms (docs/results/transfer/): trained on two
+    # planar arms at once, on one of them, and an MLP (which cannot transfer); from scratch on
+    # the 4-link arm (the fine-tuned runs add --set init_from=RUN); the 3D arms both ways.
+    "transfer-planar": [
+        *_cells(("gn-any-arm",), ("planar,planar3", "planar3")),
+        *_cells(("mlp",), ("planar3",)),
+    ],
+    "transfer-planar4": _cells(("gn-any-arm",), ("planar4",)),
+    "transfer-3d": _cells(("gn-any-arm",), ("iiwa", "panda")),
     # Not the paper's: domain randomisation of the training scene (docs/results/robustness/).
     "randomisation": [
         *_cells(("cnn-gn",), ("planar",)),

@@ -2,6 +2,7 @@
 
     python -m training.train --env planar --model cnn-gn --steps 1000000 --seed 0 --out runs/
     python -m training.train --env my_arm.task.toml --model gn          # any task file
+    python -m training.train --env planar,planar3 --model gn-any-arm   # one policy, two arms
     python -m training.train --resume runs/planar-cnn-gn-seed0 [--steps 2000000]
 
 The run folder (docs/run_folders.md) holds config.json, TensorBoard logs (tb/), the per-episode
@@ -46,7 +47,11 @@ def parser() -> argparse.ArgumentParser:
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--env", help=f"a task ({', '.join(TASKS)}) or a task file {_default('env')}")
+    p.add_argument(
+        "--env",
+        help=f"a task ({', '.join(TASKS)}) or a task file {_default('env')}; several, "
+        "comma-separated, train one *-any-arm policy on every arm",
+    )
     p.add_argument("--model", choices=tuple(VARIANTS), help=f"the model {_default('model')}")
     p.add_argument("--no-input-models", action="store_true", help="ablation (graph models)")
     p.add_argument(

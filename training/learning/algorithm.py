@@ -171,7 +171,7 @@ def ppo_kwargs(ppo: PPOConfig) -> dict[str, Any]:
 
 def build_model(config: TrainConfig, env: VecEnv) -> EncoderPPO:
     """A new EncoderPPO for ``config`` on ``env``: PPO's settings passed by their own names."""
-    graph = env.get_attr("kinematic_graph", [0])[0]
+    graph, *more_graphs = env.get_attr("kinematic_graph", list(range(len(config.tasks))))
     batch, rollout = config.ppo.batch_size, config.rollout
     with warnings.catch_warnings():
         # SB3 says so in four lines of its own; one is enough.
@@ -180,7 +180,7 @@ def build_model(config: TrainConfig, env: VecEnv) -> EncoderPPO:
             ReachPolicy,
             env,
             **ppo_kwargs(config.ppo),
-            policy_kwargs=config.policy_kwargs(graph),
+            policy_kwargs=config.policy_kwargs(graph, tuple(more_graphs)),
             encoder=config.encoder,
             update_threads=config.update_threads,
             seed=config.seed,

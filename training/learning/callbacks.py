@@ -6,6 +6,7 @@ import math
 import signal
 import sys
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -13,9 +14,10 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import VecEnv
 from tqdm import tqdm
 
+from diagrams.padded_arm import ARM
 from training.learning.checkpoints import model_step, rng_states, save_checkpoint, save_model
 from training.learning.console import say
-from training.runs.folder import RunFolder
+from training.runs.folder import EVAL_FIELDS, RunFolder
 from training.settings.config import EncoderConfig
 
 
@@ -24,6 +26,9 @@ class Evaluation(BaseCallback):
 
     The eval envs are re-seeded with ``seed`` each time, so every evaluation sees the same
     targets. Logs eval/* to TensorBoard, rewrites eval.csv (atomically), keeps best_model.zip.
+    On several arms (``arms``, their names, env i being arm i mod arms) each arm's mean and spread
+    of return and its success rate are in the row too (``<arm>/mean_return``, ``<arm>/std_return``,
+    ``<arm>/success_rate``).
     """
 
     def __init__(
@@ -34,9 +39,11 @@ class Evaluation(BaseCallback):
         run: RunFolder,
         report_every_s: float = 30.0,
         stop: StopOnSignal | None = None,
+        arms: Sequence[str] = (),
     ) -> None:
         super().__init__()
         self.env, self.every, self.seed, self.run = env, every, seed, run
+        self.arms = list(arms)
         self.stop = stop  # a signal there ends an evaluation at its next step, unrecorded
         self.report_every_s = report_every_s  # a line on the episodes done, so often
         self.rows: list[dict] = []
@@ -85,6 +92,7 @@ class Evaluation(BaseCallback):
     def evaluate(self) -> dict | None:
         """One evaluation, recorded; None if a signal stopped it (nothing recorded)."""
         successes: list[bool] = []
+        by_arm: dict[str, list[tuple[float, bool]]] = {arm: [] for arm in self.arms}
         episodes = self.env.num_envs
         start = last_report = time.monotonic()
         say(f"evaluating {episodes} episodes at step {self.num_timesteps:,}")
@@ -94,7 +102,11 @@ class Evaluation(BaseCallback):
             if self.stop is not None and self.stop.received is not None:
                 raise _Stopped
             if local["done"]:
-                successes.append(bool(local["info"].get("is_success", False)))
+                info = local["info"]
+                successes.append(bool(info.get("is_success", False)))
+                if self.arms:
+                    arm = self.arms[local["i"] % len(self.arms)]
+                    by_arm[arm].append((info["episode"]["r"], successes[-1]))
             now = time.monotonic()
             if now - last_report >= self.report_every_s:
                 last_report = now
@@ -122,16 +134,45 @@ class Evaluation(BaseCallback):
             "mean_length": float(np.mean(lengths)),
             "success_rate": float(np.mean(successes)) if successes else 0.0,
         }
+        for arm, outcomes in by_arm.items():
+            row[f"{arm}/mean_return"] = float(np.mean([r for r, _ in outcomes]))
+            row[f"{arm}/std_return"] = float(np.std([r for r, _ in outcomes]))
+            row[f"{arm}/success_rate"] = float(np.mean([s for _, s in outcomes]))
         self.duration = time.monotonic() - start
         self.rows.append(row)
         self.run.write_eval_rows(self.rows)
-        for key in ("mean_return", "mean_length", "success_rate"):
+        for key in ("mean_return", "mean_length", "success_rate", *list(row)[len(EVAL_FIELDS) :]):
             self.logger.record(f"eval/{key}", row[key])
         self.logger.dump(self.num_timesteps)
         if row["mean_return"] > self.best:
             self.best = row["mean_return"]
             save_model(self.model, self.run.best_model)
         return row
+
+
+class ArmEpisodes(BaseCallback):
+    """On several arms: each arm's mean training return and success rate over the episodes
+    that ended in a rollout, logged as ``rollout/<arm>/ep_rew_mean`` and ``.../success_rate``
+    (SB3's own ``rollout/ep_rew_mean`` mixes the arms)."""
+
+    def __init__(self, arms: Sequence[str]) -> None:
+        super().__init__()
+        self.arms = list(arms)
+        self.episodes: dict[str, list[tuple[float, bool]]] = {arm: [] for arm in self.arms}
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            if "episode" in info:
+                arm = self.arms[int(info[ARM])]
+                self.episodes[arm].append((info["episode"]["r"], bool(info.get("is_success"))))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        for arm, outcomes in self.episodes.items():
+            if outcomes:
+                self.logger.record(f"rollout/{arm}/ep_rew_mean", np.mean([r for r, _ in outcomes]))
+                self.logger.record(f"rollout/{arm}/success_rate", np.mean([s for _, s in outcomes]))
+            outcomes.clear()
 
 
 class _Stopped(Exception):

@@ -26,6 +26,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv
 
 from models import ReachPolicy, variant
+from models.variants import SIZED_BY_JOINTS
 from training.files import atomic_path, check_plain_file, read_json
 from training.learning.algorithm import EncoderPPO, build_model
 from training.runs.folder import RunFolder, init_source, is_step
@@ -142,10 +143,7 @@ def load_policy(
     data, params = _read_zip(path)
     _check_variant(path, data, config)
     if other_arm and not variant(config.model).any_arm:
-        raise ValueError(
-            f"model {config.model!r} cannot act on another arm: parts of it are sized by the "
-            "joint count of the arm it was trained on (only the *-any-arm models are not)"
-        )
+        raise ValueError(f"model {config.model!r} {SIZED_BY_JOINTS}")
     kwargs = config.policy_kwargs(graph)
     policy = ReachPolicy(observation_space, action_space, lambda _: 0.0, **kwargs)
     what = f"policy, on {config.task.name}: its joints' features differ" if other_arm else "policy"

@@ -20,10 +20,12 @@ from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat, con
 from stable_baselines3.common.vec_env import VecMonitor
 from torch.utils.tensorboard import SummaryWriter
 
+from diagrams.padded_arm import ARM
 from training.files import read_record, write_text_atomic
 from training.learning.algorithm import build_model, torch_threads
 from training.learning.callbacks import (
     AbandonFrozenEncoder,
+    ArmEpisodes,
     Checkpoints,
     Evaluation,
     Progress,
@@ -117,19 +119,21 @@ def _train(
 ) -> dict:
     config = run.config
     say(
-        f"run {run.path}: {config.task.name} {config.model}, preset {config.preset}, "
+        f"run {run.path}: {config.arms} {config.model}, preset {config.preset}, "
         f"seed {config.seed}, {config.n_envs} envs"
     )
     monitor = run.monitor_file()  # kept as named: SB3's writer holds the real path instead
+    arms = [task.name for task in config.tasks] if config.more_tasks else []
+    keywords = ("is_success", ARM) if arms else ("is_success",)
     env = VecMonitor(
         make_vec_env(config, config.n_envs, training=True),
         filename=str(monitor),
-        info_keywords=("is_success",),
+        info_keywords=keywords,
     )
     eval_env = None
     stop = StopOnSignal()
-    try:
-        eval_env = VecMonitor(make_vec_env(config, config.eval_episodes))
+    try:  # eval_episodes on each arm
+        eval_env = VecMonitor(make_vec_env(config, config.eval_episodes * len(config.tasks)))
         model = None
         while checkpoint is not None and model is None:
             try:
@@ -156,7 +160,9 @@ def _train(
             model.set_logger(Logger(folder, [ResumedTensorBoard(folder, model.num_timesteps)]))
         else:
             model.set_logger(configure(folder, ["tensorboard"]))
-        evaluation = Evaluation(eval_env, config.eval_every, config.eval_seed, run, stop=stop)
+        evaluation = Evaluation(
+            eval_env, config.eval_every, config.eval_seed, run, stop=stop, arms=arms
+        )
         if model.num_timesteps >= total:  # trained: finished once evaluated and saved
             if not run.finished:
                 with torch_threads(1):  # as every evaluation (EncoderPPO.learn)
@@ -165,7 +171,7 @@ def _train(
             return {"run": str(run.path), "steps": model.num_timesteps, "status": Status.FINISHED}
         abandon = AbandonFrozenEncoder(config.encoder, config.rollout, run)
         callbacks = [stop, abandon, evaluation, Checkpoints(config.checkpoint_every, run)]
-        callbacks += [Progress(total, evaluation), *extra]
+        callbacks += [Progress(total, evaluation), *([ArmEpisodes(arms)] if arms else []), *extra]
         start, start_steps = time.monotonic(), model.num_timesteps
         try:
             model.learn(

@@ -60,25 +60,39 @@ def find_runs(root: Path) -> list[Run]:
             print(f"skipped {config_path.parent}: no evaluations yet", file=sys.stderr)
             continue
         config = folder.config
-        cells.append(config.key.cell)
         curve = pd.DataFrame(rows).drop_duplicates("step").sort_values("step")
-        runs.append(
-            Run(
-                folder.path,
-                config.task.name,
-                label_of(config),
-                config.seed,
-                config.steps,
-                config.task.report_threshold,
-                curve,
-                max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])]),
-                _reference(config, folder.path),
-                config.eval_episodes,
+        trained = max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])])
+        for task, label, task_curve in _arm_curves(config, curve):
+            cells.append(config.key.cell)
+            runs.append(
+                Run(
+                    folder.path,
+                    task.name,
+                    label,
+                    config.seed,
+                    config.steps,
+                    task.report_threshold,
+                    task_curve,
+                    trained,
+                    _reference(task, folder.path),
+                    config.eval_episodes,
+                )
             )
-        )
     if not runs:
         raise FileNotFoundError(f"no run folders with evaluations under {root}")
     return _distinct_labels(runs, cells)
+
+
+def _arm_curves(config: TrainConfig, curve: pd.DataFrame):
+    """(task, label, curve) of each arm a run trained on: on several arms, each arm's own
+    columns of eval.csv under the usual names, labelled with the arms it trained on."""
+    if not config.more_tasks:
+        yield config.task, label_of(config), curve
+        return
+    for task in config.tasks:
+        names = ("mean_return", "std_return", "success_rate")
+        own = curve.drop(columns=list(names)).rename(columns={f"{task.name}/{n}": n for n in names})
+        yield task, f"{label_of(config)}, trained on {config.arms}", own
 
 
 def _distinct_labels(runs: list[Run], cells: list[TrialKey]) -> list[Run]:
@@ -108,7 +122,7 @@ def abandoned_runs(root: Path) -> pd.DataFrame:
             config = folder.config
             rows.append(
                 {
-                    "task": config.task.name,
+                    "task": config.arms,
                     "model": label_of(config),
                     "seed": config.seed,
                     "step": record["step"],
@@ -124,9 +138,9 @@ def abandoned_runs(root: Path) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=columns)
 
 
-def _reference(config: TrainConfig, path: Path) -> float:
+def _reference(task: TaskConfig, path: Path) -> float:
     try:
-        return scripted_return(json.dumps(config.task.to_dict(), sort_keys=True))
+        return scripted_return(json.dumps(task.to_dict(), sort_keys=True))
     except (ValueError, FileNotFoundError, RuntimeError) as error:  # e.g. its SDF is elsewhere
         print(f"no scripted reach for {path}: {error}", file=sys.stderr)
         return float("nan")

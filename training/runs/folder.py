@@ -288,9 +288,10 @@ class RunFolder:
         missing = set(EVAL_FIELDS) - set(reader.fieldnames or ())
         if missing:
             raise ValueError(f"{self.eval_log}: no column {sorted(missing)} in its header")
+        columns = [*EVAL_FIELDS, *(k for k in reader.fieldnames if k not in EVAL_FIELDS)]
         for line, row in enumerate(reader, start=2):
-            try:
-                typed = {k: (int if k == "step" else float)(row[k]) for k in EVAL_FIELDS}
+            try:  # (a run on several arms has each arm's columns after EVAL_FIELDS)
+                typed = {k: (int if k == "step" else float)(row[k]) for k in columns}
             except (TypeError, ValueError):
                 raise ValueError(f"{self.eval_log}, line {line}: cannot read {row}") from None
             rows.append(typed)
@@ -299,9 +300,10 @@ class RunFolder:
     def write_eval_rows(self, rows: list[dict]) -> None:
         """Rewrite eval.csv whole and atomically: a kill never leaves half a row."""
         buffer = io.StringIO()
-        writer = csv.DictWriter(buffer, fieldnames=EVAL_FIELDS, lineterminator="\n")
+        columns = [*EVAL_FIELDS, *(k for k in (rows[0] if rows else {}) if k not in EVAL_FIELDS)]
+        writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
         writer.writeheader()
-        writer.writerows({k: row[k] for k in EVAL_FIELDS} for row in rows)
+        writer.writerows({k: row[k] for k in columns} for row in rows)
         write_text_atomic(self.eval_log, buffer.getvalue())
 
 

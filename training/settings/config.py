@@ -24,7 +24,13 @@ from typing import Any
 from diagrams.config import TASKS, TaskConfig, check_fields, check_within, from_dict, task_config
 from diagrams.config import parse_settings as parse_task_settings
 from models.objectives import DEFAULT_OBJECTIVE, OBJECTIVES, objective
-from models.variants import IMAGE_SIZE, PolicyOptions, check_ablations, variant
+from models.variants import (
+    IMAGE_SIZE,
+    SIZED_BY_JOINTS,
+    PolicyOptions,
+    check_ablations,
+    variant,
+)
 from training.files import read_json
 from training.settings.trial import (
     AXIS,
@@ -128,7 +134,9 @@ def preset_encoder(preset: str, **changes: Any) -> EncoderConfig:
 class TrainConfig:
     """Everything a run needs; saved as config.json in its run folder."""
 
-    env: str = role(AXIS, default="planar")  # a registered task, or the path of a task file
+    # A registered task, or the path of a task file; several, comma-separated, train one policy
+    # on every arm ("planar,planar3": an any-arm model, its envs dealt out over the arms).
+    env: str = role(AXIS, default="planar")
     model: str = role(AXIS, default="cnn-gn")
     input_models: bool | None = None  # None: the model's default (False only for "mlp")
     node_actions: str = "pooled"
@@ -152,6 +160,8 @@ class TrainConfig:
     update_threads: int | None = role(EXECUTION, default=1)
     # The task, whole; None: read from ``env``'s task file under the preset's env preset.
     task: TaskConfig | None = None
+    # The other arms' tasks on several arms (``env``'s second and later); None: read as ``task``.
+    more_tasks: tuple[TaskConfig, ...] | None = None
     # A run folder whose best model the policy starts from (fine-tuning, also on another arm
     # for the *-any-arm models); None: from scratch.
     init_from: str | None = None
@@ -172,8 +182,14 @@ class TrainConfig:
             raise ValueError(f"eval_seed must be 0 or more, got {self.eval_seed}")
         if not re.fullmatch(r"cpu|cuda(:\d+)?|mps", self.device):
             raise ValueError(f"device must be cpu, cuda, cuda:N or mps, got {self.device!r}")
+        names = self.env.split(",")
         if self.task is None:
-            object.__setattr__(self, "task", task_config(self.env, ENV_PRESET[self.preset]))
+            object.__setattr__(self, "task", task_config(names[0], ENV_PRESET[self.preset]))
+        if self.more_tasks is None:
+            more = tuple(task_config(name, ENV_PRESET[self.preset]) for name in names[1:])
+            object.__setattr__(self, "more_tasks", more)
+        if self.more_tasks:
+            self._check_arms()
         if self.randomise and not self.camera:
             raise ValueError(
                 f"randomise changes what the camera sees; model {self.model!r} sees no images"
@@ -187,12 +203,38 @@ class TrainConfig:
                 f"{self.task.name}'s camera gives {camera.width_px}x{camera.height_px}"
             )
 
-    def policy_kwargs(self, graph: Any) -> dict:
-        """The policy's ``policy_kwargs`` for this run, on the env's kinematic graph."""
+    def _check_arms(self) -> None:
+        """A run on several arms: an any-arm model, distinct arms, one camera for all, an env
+        of each arm at least."""
+        if not variant(self.model).any_arm:
+            raise ValueError(f"training on several arms: model {self.model!r} {SIZED_BY_JOINTS}")
+        names = [task.name for task in self.tasks]
+        if len(set(names)) < len(names):
+            raise ValueError(f"--env names a task twice: {self.env}")
+        if self.camera and any(task.camera != self.task.camera for task in self.more_tasks):
+            raise ValueError(f"the arms' cameras differ ({', '.join(names)}): the encoder sees one")
+        if self.n_envs < len(names):
+            raise ValueError(f"n_envs {self.n_envs} is fewer than the {len(names)} arms")
+        if self.randomise and any(task.randomise is None for task in self.more_tasks):
+            raise ValueError("randomise needs a [randomise] table in every arm's task")
+
+    @property
+    def tasks(self) -> tuple[TaskConfig, ...]:
+        """Every arm's task: ``task`` first."""
+        return (self.task, *self.more_tasks)
+
+    @property
+    def arms(self) -> str:
+        """The arms' task names, joined by "+" (one name on one arm)."""
+        return "+".join(task.name for task in self.tasks)
+
+    def policy_kwargs(self, graph: Any, more_graphs: tuple = ()) -> dict:
+        """The policy's ``policy_kwargs`` for this run, on the env's kinematic graph (and, on
+        several arms, the others' graphs)."""
         camera = self.task.camera
         return PolicyOptions(
             self.model, graph, self.input_models, self.node_actions,
-            camera.pixel_mean, camera.pixel_std, self.encoder.objective,
+            camera.pixel_mean, camera.pixel_std, self.encoder.objective, more_graphs,
         ).kwargs()  # fmt: skip
 
     @property
@@ -209,10 +251,13 @@ class TrainConfig:
         """The trial's identity (``training.settings.trial``): what it changes from its preset's
         defaults and its task file (a model that does not see ignores the camera and the
         encoder), and its seed."""
-        registered = self.task.name in TASKS
-        file_task = task_config(self.task.name, ENV_PRESET[self.preset]) if registered else None
-        task = file_task or self.task
-        base = train_config(self.preset, env=self.env, model=self.model, task=task)
+        registered = all(task.name in TASKS for task in self.tasks)
+        files = self.tasks
+        if registered:
+            files = tuple(task_config(task.name, ENV_PRESET[self.preset]) for task in self.tasks)
+        base = train_config(
+            self.preset, env=self.env, model=self.model, task=files[0], more_tasks=files[1:]
+        )
         ours, theirs = defining(self), defining(base)
         default = variant(self.model).input_models
         for values, config in ((ours, self), (theirs, base)):
@@ -225,13 +270,15 @@ class TrainConfig:
             for name, value in ours.items()
             if not name.startswith(ignored) and value != theirs[name]
         )
-        seen = self.task.to_dict()
-        if not self.camera:
-            seen.pop("camera")
-        if not self.randomise:
-            seen.pop("randomise")
+        seen = [task.to_dict() for task in self.tasks]
+        for task in seen:
+            if not self.camera:
+                task.pop("camera")
+            if not self.randomise:
+                task.pop("randomise")
+        seen = seen[0] if len(seen) == 1 else seen
         task_json = "" if registered else json.dumps(seen, sort_keys=True)
-        return TrialKey(self.task.name, self.model, self.preset, changes, self.seed, task_json)
+        return TrialKey(self.arms, self.model, self.preset, changes, self.seed, task_json)
 
     @property
     def cell(self) -> str:
@@ -246,6 +293,7 @@ class TrainConfig:
     def replace(self, **changes) -> TrainConfig:
         if {"env", "preset"} & set(changes) and "task" not in changes:
             changes["task"] = None  # read the task again
+            changes.setdefault("more_tasks", None)
         return dataclasses.replace(self, **changes)
 
     def to_json(self) -> str:
@@ -357,7 +405,11 @@ SUB_CONFIGS = {"ppo": PPOConfig, "encoder": EncoderConfig}
 def setting_names() -> list[str]:
     """Every key ``--set`` takes: top-level fields, and ``ppo.*`` / ``encoder.*`` (PPO's also
     without the prefix)."""
-    top = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in (*SUB_CONFIGS, "task")]
+    top = [
+        f.name
+        for f in dataclasses.fields(TrainConfig)
+        if f.name not in (*SUB_CONFIGS, "task", "more_tasks")
+    ]
     nested = [f"{p}.{f.name}" for p, c in SUB_CONFIGS.items() for f in dataclasses.fields(c)]
     return top + nested
 
