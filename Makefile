@@ -35,7 +35,8 @@ lint: $(STAMP)
 RUN := runs/planar-cnn-gn-table1-seed0
 
 # Ctrl-C checkpoints (after the current update) and exits; `make train` again continues.
-# The machine is the user's: the updates use every core (update_threads=none; BENCHMARKS.md).
+# The updates use the cores other processes leave idle, measured before each one (every core
+# on a machine of its own, one beside another training: update_threads=none; BENCHMARKS.md).
 train: $(STAMP)
 	@if [ -f $(RUN)/config.json ]; then \
 		GRAPHREACH_RESUME_HINT="make train" $(BIN)/python -m training.train --resume $(RUN); \

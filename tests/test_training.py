@@ -1132,3 +1132,26 @@ def test_tensorboard_drops_the_points_of_the_steps_a_resume_discarded(tmp_path):
     train(run, resume=True)  # from 512 on to 1,024 again
     logged = [step for step, _ in _scalars(run.tensorboard, "train/learning_rate")]
     assert logged == sorted(set(logged)) and max(logged) >= 1024, logged
+
+
+def test_measured_update_threads_give_way_to_other_processes(tmp_path):
+    """update_threads=none: the cores other processes leave idle, before each update; with
+    every core busy, one thread (the fair setting), and the choice is logged."""
+    import subprocess
+    import sys
+
+    from training.learning.algorithm import idle_cores
+
+    busy = [
+        subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        for _ in range(os.cpu_count() or 1)
+    ]
+    try:
+        time.sleep(0.5)
+        assert idle_cores() == 1
+        run = trained_run(tmp_path, update_threads=None, steps=512)  # (logged a rollout later)
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+    assert {value for _, value in _scalars(run.tensorboard, "train/update_threads")} == {1.0}

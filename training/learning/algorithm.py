@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 import warnings
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -44,6 +45,27 @@ def torch_threads(n: int):
         th.set_num_threads(previous)
 
 
+def idle_cores(window: float = 0.1) -> int:
+    """The cores the machine's other processes leave idle (at least 1), from /proc/stat over
+    ``window`` s of this process waiting: called before an update, while this training's env
+    workers wait too. Every core where /proc/stat cannot be read (not Linux)."""
+    cores = os.cpu_count() or 1
+
+    def busy_and_total() -> tuple[int, int]:
+        with open("/proc/stat") as f:  # "cpu user nice system idle iowait irq softirq steal"
+            ticks = [int(t) for t in f.readline().split()[1:9]]
+        return sum(ticks) - ticks[3] - ticks[4], sum(ticks)
+
+    try:
+        busy, total = busy_and_total()
+        time.sleep(window)
+        busy_after, total_after = busy_and_total()
+    except (OSError, ValueError):
+        return cores
+    busy_cores = cores * (busy_after - busy) / max(total_after - total, 1)
+    return max(1, min(cores, round(cores - busy_cores)))
+
+
 class EncoderPPO(PPO):
     """PPO whose policy's image encoder is trained apart, on each rollout's frames.
 
@@ -57,7 +79,8 @@ class EncoderPPO(PPO):
 
     Threads: while the env workers step, inference runs on one PyTorch thread (spinning
     intra-op threads would take the workers' cores, BENCHMARKS.md); the updates, while the
-    workers idle, run on ``update_threads`` (None: one per core).
+    workers idle, run on ``update_threads`` (None: the cores other processes leave idle,
+    measured before each update, ``idle_cores``).
     """
 
     def __init__(
@@ -68,7 +91,7 @@ class EncoderPPO(PPO):
         **kwargs,
     ) -> None:
         self.encoder = encoder or EncoderConfig()
-        self.update_threads = update_threads or os.cpu_count() or 1
+        self.update_threads = update_threads  # None: measured at each update
         # The last update's encoder loss (its fit's last epoch; None before one) and its step.
         self.encoder_loss: float | None = None
         self.encoder_loss_step: int | None = None
@@ -106,7 +129,9 @@ class EncoderPPO(PPO):
         return super().collect_rollouts(*args, **kwargs)
 
     def train(self) -> None:
-        with torch_threads(self.update_threads):
+        threads = self.update_threads or idle_cores()
+        self.logger.record("train/update_threads", threads)
+        with torch_threads(threads):
             try:
                 self._train()
             except ValueError:  # torch's Normal refuses the NaN means of a diverging update

@@ -154,9 +154,11 @@ class TrainConfig:
     eval_seed: int = 1_000_000
     checkpoint_every: int = role(EXECUTION, default=50_000)
     device: str = role(EXECUTION, default="cpu")
-    # PyTorch threads for the PPO and encoder updates (None: one per core). Inference during
-    # collection and evaluation always runs on one thread, as the env workers hold the cores.
-    # One by default: beside another training, two threads slowed each (BENCHMARKS.md).
+    # PyTorch threads for the PPO and encoder updates; None: the cores that other processes
+    # leave idle, measured before each update (every core on a machine of its own, one beside
+    # another training). Inference during collection and evaluation always runs on one
+    # thread, as the env workers hold the cores. One by default: beside another training, two
+    # threads slowed each (BENCHMARKS.md).
     update_threads: int | None = role(EXECUTION, default=1)
     # The task, whole; None: read from ``env``'s task file under the preset's env preset.
     task: TaskConfig | None = None
