@@ -60,10 +60,13 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--preset", default="paper", help="paper | authors-code | table1")
     parser.add_argument(
-        "--update-threads", type=int, help="PyTorch threads for the updates (default: 1)"
+        "--update-threads",
+        type=lambda text: None if text == "none" else int(text),
+        default=1,
+        help="PyTorch threads for the updates, or none: measured before each (default: 1)",
     )
     args = parser.parse_args()
-    threads = {} if args.update_threads is None else {"update_threads": args.update_threads}
+    threads = {"update_threads": args.update_threads}
     config = train_config(
         args.preset, env=args.env, model=args.model, workers=args.workers, **threads
     )
@@ -84,12 +87,19 @@ def main() -> None:
         return wrapper
 
     model.collect_rollouts = timed("collect", collect)
-    model.train = timed("ppo", train)  # includes the encoder's epochs; subtracted below
+    used: list[int] = []  # each update's threads
+
+    def update() -> None:
+        train()
+        used.append(model.last_update_threads)
+
+    model.train = timed("ppo", update)  # includes the encoder's epochs; subtracted below
     if fit is not None:
         model.encoder_trainer.fit = timed("encoder", fit)
     rollout = config.rollout
     model.learn(total_timesteps=rollout)  # warm-up
     times.update(collect=0.0, ppo=0.0, encoder=0.0)
+    used.clear()
     env.seconds = 0.0
     start = time.perf_counter()
     model.learn(total_timesteps=rollout * args.rollouts, reset_num_timesteps=False)
@@ -110,6 +120,7 @@ def main() -> None:
     for name, seconds in breakdown.items():
         print(f"  {name:38s} {seconds / args.rollouts:6.2f} s/rollout ({seconds / total:4.0%})")
     print(f"peak memory, main + {len(pids) - 1} workers: {peak:.0f} MiB")
+    print(f"update threads, each timed update: {used}")
 
 
 if __name__ == "__main__":

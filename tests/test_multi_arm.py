@@ -1,5 +1,6 @@
 """One policy on several arms: the padded joint axis, its mask, and training across arms."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -125,12 +126,14 @@ def test_the_envs_are_dealt_out_over_the_arms_and_padded():
 
 
 def test_arms_whose_joints_carry_other_features_are_refused():
-    with pytest.raises(ValueError, match="joints carry different features"):
+    with pytest.raises(
+        ValueError, match=r"joints carry different features \(planar 2, iiwa 5 per joint\)"
+    ):
         make_vec_env(tiny_config(env="planar,iiwa", model="gn-any-arm"), 2, workers=0)
 
 
 @pytest.mark.slow
-def test_one_run_trains_on_two_arms_and_logs_each(tmp_path):
+def test_one_run_trains_on_two_arms_and_logs_each(tmp_path, capsys):
     """From the command line: one folder, eval.csv and the monitor per arm (an episode of each
     arm ends in 1,280 steps of 4 envs); it resumes; the
     trained policy acts zero-shot on an arm it never saw."""
@@ -181,6 +184,8 @@ def test_one_run_trains_on_two_arms_and_logs_each(tmp_path):
     from training.evaluate import main as evaluate
 
     evaluate([str(run.path), "--env", "planar4", "--episodes", "2"])
+    evaluate([str(run.path), "--episodes", "1"])
+    assert "on planar, the first of its arms planar+planar3" in capsys.readouterr().out
 
 
 def evaluation_at(run: RunFolder, step: int) -> dict:
@@ -194,3 +199,19 @@ def rows_after_header(path) -> list[dict]:
     with open(path) as f:
         next(f)
         return list(csv.DictReader(f))
+
+
+def test_each_arms_task_is_part_of_the_trial_as_the_first_arms_is():
+    """A second arm's task is compared field by field, named by its arm, with what the model
+    never sees (a state model's camera) left out, as for the first arm."""
+    config = tiny_config(env="planar,planar3", model="gn-any-arm")
+    planar3 = config.more_tasks[0]
+    unseen = config.replace(
+        more_tasks=(planar3.replace(camera=dataclasses.replace(planar3.camera, pixel_mean=0.5)),)
+    )
+    assert unseen.key == config.key and unseen.name == config.name
+    longer = config.replace(more_tasks=(planar3.replace(max_steps=100),))
+    assert dict(longer.key.changes)["planar3.max_steps"] == 100
+    assert "planar3.max_steps=100" in longer.name and longer.key.digest != config.key.digest
+    with pytest.raises(ValueError, match="names 2 arms; more_tasks holds 0 tasks"):
+        config.replace(more_tasks=())

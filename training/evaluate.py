@@ -200,6 +200,8 @@ def evaluate(
     run = RunFolder(run_dir)
     config = run.config
     other_arm = False
+    if env is None and config.more_tasks:
+        print(f"on {config.task.name}, the first of its arms {config.arms} (--env: another)")
     if env is not None:
         if target_from is not None:
             raise ValueError("--env and --target-from: one at a time")

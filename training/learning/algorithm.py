@@ -92,6 +92,7 @@ class EncoderPPO(PPO):
     ) -> None:
         self.encoder = encoder or EncoderConfig()
         self.update_threads = update_threads  # None: measured at each update
+        self.last_update_threads: int | None = None  # the last update's threads
         # The last update's encoder loss (its fit's last epoch; None before one) and its step.
         self.encoder_loss: float | None = None
         self.encoder_loss_step: int | None = None
@@ -129,7 +130,7 @@ class EncoderPPO(PPO):
         return super().collect_rollouts(*args, **kwargs)
 
     def train(self) -> None:
-        threads = self.update_threads or idle_cores()
+        self.last_update_threads = threads = self.update_threads or idle_cores()
         self.logger.record("train/update_threads", threads)
         with torch_threads(threads):
             try:

@@ -22,11 +22,20 @@ def make_env(
     return env if padding is None else diagrams.PaddedArm(env, *padding)
 
 
-def arm_joints(config: TrainConfig) -> list[int]:
-    """Each arm's joint count, read from its plant (built without a camera, in this process)."""
+def arm_joints(config: TrainConfig) -> int:
+    """The joint axis of a run on several arms: the largest arm's joint count, read from each
+    arm's plant (built without a camera, in this process). A ValueError if the arms' joints
+    carry different features: one policy cannot act on them all."""
     from diagrams import build_reach_diagram
 
-    return [build_reach_diagram(task, camera=False).graph.num_nodes for task in config.tasks]
+    shapes = {
+        task.name: build_reach_diagram(task, camera=False).observation_spec(False).joint_shape
+        for task in config.tasks
+    }
+    if len({k for _, k in shapes.values()}) > 1:
+        features = ", ".join(f"{name} {k}" for name, (_, k) in shapes.items())
+        raise ValueError(f"the arms' joints carry different features ({features} per joint)")
+    return max(n for n, _ in shapes.values())
 
 
 def make_vec_env(
@@ -44,26 +53,10 @@ def make_vec_env(
     if len(tasks) == 1:
         fns = [partial(make_env, config.task, config.camera, randomise) for _ in range(n_envs)]
     else:
-        joints = max(arm_joints(config))
+        joints = arm_joints(config)
         fns = [
             partial(make_env, tasks[i % len(tasks)], config.camera, randomise,
                     (joints, i % len(tasks), len(tasks)))
             for i in range(n_envs)
         ]  # fmt: skip
-    venv = DummyVecEnv(fns) if workers == 0 else MultiEnvVecEnv(fns, workers=workers)
-    if len(tasks) > 1:
-        _check_same_spaces(venv, config)
-    return venv
-
-
-def _check_same_spaces(venv: VecEnv, config: TrainConfig) -> None:
-    """The arms' padded spaces must be one: their joints carry the same features."""
-    spaces = venv.get_attr("observation_space", list(range(len(config.tasks))))
-    for task, space in zip(config.tasks, spaces, strict=True):
-        if space != venv.observation_space:
-            venv.close()
-            raise ValueError(
-                f"the arms' joints carry different features ({config.tasks[0].name}: "
-                f"{venv.observation_space['joint_state'].shape[1]} per joint, {task.name}: "
-                f"{space['joint_state'].shape[1]}): one policy cannot act on both"
-            )
+    return DummyVecEnv(fns) if workers == 0 else MultiEnvVecEnv(fns, workers=workers)

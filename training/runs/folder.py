@@ -45,6 +45,7 @@ ABANDONED_KEYS = {
     "reason": (str,),
 }
 EVAL_FIELDS = ("step", "mean_return", "std_return", "mean_length", "success_rate")
+ARM_COLUMN = re.compile(r".+/(mean_return|std_return|success_rate)")  # an arm's, on several
 _STEP = re.compile(r"^step_(\d+)\.zip$")
 # The subfolders a run writes into: never through a symbolic link (a shared folder's link
 # could point anywhere).
@@ -288,9 +289,10 @@ class RunFolder:
         missing = set(EVAL_FIELDS) - set(reader.fieldnames or ())
         if missing:
             raise ValueError(f"{self.eval_log}: no column {sorted(missing)} in its header")
-        columns = [*EVAL_FIELDS, *(k for k in reader.fieldnames if k not in EVAL_FIELDS)]
+        # A run on several arms has each arm's columns after EVAL_FIELDS; others are not ours.
+        columns = [*EVAL_FIELDS, *(k for k in reader.fieldnames if ARM_COLUMN.fullmatch(k))]
         for line, row in enumerate(reader, start=2):
-            try:  # (a run on several arms has each arm's columns after EVAL_FIELDS)
+            try:
                 typed = {k: (int if k == "step" else float)(row[k]) for k in columns}
             except (TypeError, ValueError):
                 raise ValueError(f"{self.eval_log}, line {line}: cannot read {row}") from None

@@ -190,6 +190,11 @@ class TrainConfig:
         if self.more_tasks is None:
             more = tuple(task_config(name, ENV_PRESET[self.preset]) for name in names[1:])
             object.__setattr__(self, "more_tasks", more)
+        if len(names) > 1 and len(self.more_tasks) != len(names) - 1:
+            raise ValueError(
+                f"env {self.env!r} names {len(names)} arms; more_tasks holds "
+                f"{len(self.more_tasks)} tasks, not the {len(names) - 1} others"
+            )
         if self.more_tasks:
             self._check_arms()
         if self.randomise and not self.camera:
@@ -264,9 +269,13 @@ class TrainConfig:
         default = variant(self.model).input_models
         for values, config in ((ours, self), (theirs, base)):
             values["input_models"] = default if config.input_models is None else config.input_models
-        ignored = () if self.camera else ("encoder.", "task.camera.")
+            del values["more_tasks"]  # each other arm's task field by field, named by the arm
+            for task in config.more_tasks:
+                values.update(defining(task, f"task.{task.name}."))
+        tasks = ("task.", *(f"task.{task.name}." for task in self.more_tasks))
+        ignored = () if self.camera else ("encoder.", *(f"{t}camera." for t in tasks))
         if not self.randomise:  # a table it never drew from
-            ignored += ("task.randomise",)
+            ignored += tuple(f"{t}randomise" for t in tasks)
         changes = tuple(
             (name.removeprefix("task."), value)
             for name, value in ours.items()
@@ -293,8 +302,8 @@ class TrainConfig:
         return self.key.slug
 
     def replace(self, **changes) -> TrainConfig:
-        if {"env", "preset"} & set(changes) and "task" not in changes:
-            changes["task"] = None  # read the task again
+        if {"env", "preset"} & set(changes):  # read the tasks again, unless given
+            changes.setdefault("task", None)
             changes.setdefault("more_tasks", None)
         return dataclasses.replace(self, **changes)
 
