@@ -99,7 +99,7 @@ def main() -> None:
     rollout = config.rollout
     model.learn(total_timesteps=rollout)  # warm-up
     times.update(collect=0.0, ppo=0.0, encoder=0.0)
-    used.clear()
+    warm_up, used[:] = list(used), []
     env.seconds = 0.0
     start = time.perf_counter()
     model.learn(total_timesteps=rollout * args.rollouts, reset_num_timesteps=False)
@@ -120,7 +120,7 @@ def main() -> None:
     for name, seconds in breakdown.items():
         print(f"  {name:38s} {seconds / args.rollouts:6.2f} s/rollout ({seconds / total:4.0%})")
     print(f"peak memory, main + {len(pids) - 1} workers: {peak:.0f} MiB")
-    print(f"update threads, each timed update: {used}")
+    print(f"update threads: warm-up {warm_up}, each timed update {used}")
 
 
 if __name__ == "__main__":

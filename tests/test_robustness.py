@@ -65,6 +65,15 @@ def test_robustness_tables_every_shift_on_the_same_targets(image_run, tmp_path, 
         rows = pq.read_table(export).to_pandas().drop_duplicates("episode")
         targets.append(np.stack(rows["target"]))
     np.testing.assert_array_equal(*targets)
+    # A rerun keeps the shifts done with the same model, episodes and seed, and runs the rest.
+    assert main([str(image_run.path), "--episodes", "2", "--shifts", "none,noise"]) == 0
+    out = capsys.readouterr().out
+    assert "shift 'none': kept from robustness.csv" in out and "shift 'noise': Gaussian" in out
+    again = pd.read_csv(image_run.path / "robustness.csv")
+    assert list(again["shift"]) == ["none", "noise"]
+    assert again.iloc[0].to_dict() == table.iloc[0].to_dict()
+    assert main([str(image_run.path), "--episodes", "1", "--shifts", "none"]) == 0
+    assert "kept" not in capsys.readouterr().out  # other episodes: run again
 
 
 @pytest.mark.slow

@@ -8,6 +8,10 @@ Writes into RUN_DIR ``robustness.csv`` and ``robustness.md`` (per shift: success
 the encoder's error) and ``robustness.png`` (the policy's first view under each shift). A shift
 that changes nothing of the run's scene (``sun`` where the scene has its sun already) is left
 out and named. It works on any image model, trained with randomisation or without.
+
+robustness.csv is rewritten after each shift; a rerun keeps the rows of that file that were
+made with the same model (file and step), episodes and seed, and runs only the other shifts
+(an evaluation is deterministic: it would repeat them exactly).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import pandas as pd
 from diagrams.shifts import SHIFTS, Shift, changes_the_scene, shift
 from training.evaluate import evaluate
 from training.files import atomic_path, write_text_atomic
+from training.learning.checkpoints import model_path, model_step
 from training.runs.folder import RunFolder
 
 PROG = "python -m training.robustness"
@@ -104,8 +109,18 @@ def main(argv: list[str] | None = None) -> int:
         task = run.config.task
         kept = [s for s in shifts if s.name == "none" or changes_the_scene(s, task)]
         skipped = [s.name for s in shifts if s not in kept]
+        path = model_path(run, args.model)
+        same = {"episodes": args.episodes, "seed": args.seed, "model": str(path)}
+        same["step"] = model_step(path)
+        done = _finished_rows(run.path / "robustness.csv", same)
         rows = []
         for change in kept:
+            if change.name in done:
+                print(
+                    f"shift {change.name!r}: kept from robustness.csv (same model, episodes, seed)"
+                )
+                rows.append(done[change.name])
+                continue
             print(f"shift {change.name!r}: {change.description}", flush=True)
             summary = evaluate(
                 run.path, args.episodes, args.model, args.seed, progress=False, shift=change
@@ -114,14 +129,14 @@ def main(argv: list[str] | None = None) -> int:
                 {
                     "shift": change.name,
                     "description": change.description,
-                    "episodes": args.episodes,
                     "success_rate": summary["success_rate"],
                     "mean_return": summary["mean_return"],
                     "std_return": summary["std_return"],
                     "encoder_error_m": summary.get("encoder_error_m", float("nan")),
-                    "model": summary["model"],
+                    **same,
                 }
             )
+            write_text_atomic(run.path / "robustness.csv", pd.DataFrame(rows).to_csv(index=False))
         table = pd.DataFrame(rows)
         picture(
             first_views(task, kept, args.seed), [s.name for s in kept], run.path / "robustness.png"
@@ -135,6 +150,22 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"wrote {run.path}/robustness.csv, robustness.md, robustness.png")
     return 0
+
+
+def _finished_rows(path: Path, same: dict) -> dict[str, dict]:
+    """The rows of an earlier robustness.csv made with ``same`` settings, by shift; none if it
+    is missing, unreadable or of another shape."""
+    try:
+        table = pd.read_csv(path)
+    except (OSError, ValueError):
+        return {}
+    if not set(same) <= set(table.columns):
+        return {}
+    rows = {}
+    for row in table.to_dict("records"):
+        if all(str(row[key]) == str(value) for key, value in same.items()):
+            rows[row["shift"]] = row
+    return rows
 
 
 if __name__ == "__main__":
