@@ -194,27 +194,6 @@ def test_ctrl_c_with_a_dead_pipe_still_checkpoints(tmp_path):
     assert newest.stat().st_mtime >= sent  # the checkpoint of the signal (its rollout's start)
 
 
-def test_a_ctrl_c_of_the_start_up_that_code_swallowed_still_stops_it(tmp_path, monkeypatch):
-    """A Ctrl-C during the start-up is a KeyboardInterrupt; where the code it lands in swallows
-    it (as C extensions that clear errors can), training must still not start."""
-    import training.learning.loop as loop
-
-    def make_vec_env_that_swallows_a_ctrl_c(*args, **kwargs):
-        try:
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.5)
-        except KeyboardInterrupt:
-            pass
-        return make_vec_env(*args, **kwargs)
-
-    monkeypatch.setattr(loop, "make_vec_env", make_vec_env_that_swallows_a_ctrl_c)
-    run = RunFolder.create(tiny_config(), tmp_path)
-    with pytest.raises(KeyboardInterrupt):
-        train(run)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
-    assert run.eval_rows() == [] and not run.checkpoints()
-
-
 @pytest.mark.slow
 def test_ctrl_c_during_start_up_is_one_line(tmp_path):
     args = ["--env", "iiwa", "--model", "cnn-gn", "--out", str(tmp_path)]

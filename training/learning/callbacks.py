@@ -282,10 +282,6 @@ class StopOnSignal(BaseCallback):
     end. ``rollout_start_rng`` holds the RNG states and monitor count of that moment too, so
     that a checkpoint of a cut rollout is the one a checkpoint at its start would have been
     (the cut part's targets are drawn again, its episodes are not kept).
-
-    Made before the run's start-up (its envs, the model): a Ctrl-C then is a KeyboardInterrupt
-    (there is nothing to checkpoint yet), and is remembered, so that training does not start
-    if the code it landed in swallowed the exception.
     """
 
     def __init__(self) -> None:
@@ -295,11 +291,7 @@ class StopOnSignal(BaseCallback):
         self.rollout_start = 0
         self.rollout_start_rng: dict | None = None
         self.rollout_complete = True  # False from a rollout's start until it has all its steps
-        self._previous: dict = {signal.SIGINT: signal.signal(signal.SIGINT, self._start_up)}
-
-    def _start_up(self, signum, _frame) -> None:
-        self.received = signum
-        raise KeyboardInterrupt
+        self._previous: dict = {}
 
     def _on_rollout_start(self) -> None:
         self.rollout_start = self.num_timesteps
@@ -322,11 +314,9 @@ class StopOnSignal(BaseCallback):
         )
 
     def _on_training_start(self) -> None:
-        if self.received is not None:  # a Ctrl-C of the start-up, swallowed where it landed
-            raise KeyboardInterrupt
         self.rollout_start = self.num_timesteps
         for signum in SIGNALS:
-            self._previous.setdefault(signum, signal.signal(signum, self._handle))
+            self._previous[signum] = signal.signal(signum, self._handle)
 
     def _on_step(self) -> bool:
         self.cut = self.received is not None

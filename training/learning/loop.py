@@ -125,14 +125,14 @@ def _train(
     monitor = run.monitor_file()  # kept as named: SB3's writer holds the real path instead
     arms = [task.name for task in config.tasks] if config.more_tasks else []
     keywords = ("is_success", ARM) if arms else ("is_success",)
-    stop = StopOnSignal()  # from here on, no signal is lost
-    env = eval_env = None
-    try:
-        env = VecMonitor(
-            make_vec_env(config, config.n_envs, training=True),
-            filename=str(monitor),
-            info_keywords=keywords,
-        )  # and eval_episodes on each arm:
+    env = VecMonitor(
+        make_vec_env(config, config.n_envs, training=True),
+        filename=str(monitor),
+        info_keywords=keywords,
+    )
+    eval_env = None
+    stop = StopOnSignal()
+    try:  # eval_episodes on each arm
         eval_env = VecMonitor(make_vec_env(config, config.eval_episodes * len(config.tasks)))
         model = None
         while checkpoint is not None and model is None:
@@ -223,8 +223,7 @@ def _train(
         }
     finally:
         stop.restore_handlers()  # after the last saves: a signal during them is still ours
-        if env is not None:
-            env.close()
+        env.close()
         if eval_env is not None:
             eval_env.close()
 
