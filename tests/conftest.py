@@ -2,6 +2,7 @@
 one finished tiny run, trained once per session, that tests copy instead of training again."""
 
 import shutil
+import signal
 from collections.abc import Callable
 from pathlib import Path
 
@@ -11,6 +12,13 @@ import pytest
 import diagrams
 from tests.helpers import trained_run
 from training.runs.folder import RunFolder
+
+
+def pytest_configure(config) -> None:
+    # A shell starts a background job (`make test &`, `nohup ... &`) with SIGINT ignored, and
+    # its children inherit that: the tests that Ctrl-C a training would find it ignored.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
