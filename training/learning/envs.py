@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from functools import partial
 
 import gymnasium as gym
@@ -22,16 +23,19 @@ def make_env(
     return env if padding is None else diagrams.PaddedArm(env, *padding)
 
 
-def arm_joints(config: TrainConfig) -> int:
-    """The joint axis of a run on several arms: the largest arm's joint count, read from each
-    arm's plant (built without a camera, in this process). A ValueError if the arms' joints
-    carry different features: one policy cannot act on them all."""
+@functools.cache  # a run makes its training and its evaluation envs from the same arms
+def _joint_shape(task: TaskConfig) -> tuple[int, int]:
+    """(joints, features per joint) of the task's arm, read from its plant (built without a
+    camera, in this process)."""
     from diagrams import build_reach_diagram
 
-    shapes = {
-        task.name: build_reach_diagram(task, camera=False).observation_spec(False).joint_shape
-        for task in config.tasks
-    }
+    return build_reach_diagram(task, camera=False).observation_spec(False).joint_shape
+
+
+def arm_joints(config: TrainConfig) -> int:
+    """The joint axis of a run on several arms: the largest arm's joint count. A ValueError if
+    the arms' joints carry different features: one policy cannot act on them all."""
+    shapes = {task.name: _joint_shape(task) for task in config.tasks}
     if len({k for _, k in shapes.values()}) > 1:
         features = ", ".join(f"{name} {k}" for name, (_, k) in shapes.items())
         raise ValueError(f"the arms' joints carry different features ({features} per joint)")
