@@ -193,6 +193,7 @@ def evaluate(
     from diagrams.task import sample_target
     from models import variant
     from training.files import atomic_path
+    from training.learning.algorithm import torch_threads
     from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
     from training.runs.folder import RunFolder, same_arm
     from training.settings.config import ENV_PRESET
@@ -261,6 +262,8 @@ def evaluate(
     rng = np.random.default_rng(seed)
     results = []
     with contextlib.ExitStack() as files:
+        # One sample at a time: a second thread spins, doubling the CPU time (BENCHMARKS.md).
+        files.enter_context(torch_threads(1))
         # Opened first, so that an unwritable destination fails before any episode runs.
         export_tmp = files.enter_context(atomic_path(export)) if export is not None else None
         writer = None
