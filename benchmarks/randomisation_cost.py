@@ -2,6 +2,7 @@
 ``randomise=True``, in one process, timed in turns (off, on, off, on, ...) in the same run.
 
     python benchmarks/randomisation_cost.py [--steps 600] [--turns 15]
+    python benchmarks/randomisation_cost.py --parts [--turns 8]   # which part costs the steps
 
 Episodes are cut at a set length (a reset every L steps): the cost is per episode, so it
 depends on how long episodes are. The lengths: the task's limit (what random actions give) and
@@ -15,6 +16,7 @@ the two envs taking turns, and the cost is the median (and quartiles) of the tur
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import time
@@ -24,6 +26,13 @@ import numpy as np
 import diagrams
 
 LENGTHS = {"planar": (300, 60), "iiwa": (500, 200)}
+# Each part of the planar [randomise] table switched off in turn.
+PARTS = {
+    "no blocks": {"distractors": (0, 0)},
+    "no noise, no blur": {"noise": (0.0, 0.0), "blur": 0.0},
+    "no camera jitter": {"camera_shift": (0.0, 0.0), "camera_tilt": (0.0, 0.0)},
+    "never reconfigured": {"reconfigure_every": 0},
+}
 
 
 def steps_per_second(env: diagrams.ReachEnv, steps: int, length: int) -> float:
@@ -51,12 +60,53 @@ def reset_costs(env: diagrams.ReachEnv, resets: int) -> tuple[float, float]:
     return float(np.mean(times)), float(np.mean(reconfiguring)) if reconfiguring else np.nan
 
 
+def step_costs(turns: int, steps: int = 240, length: int = 60) -> None:
+    """CPU ms a step, resets not counted, of the planar env plain, randomised, and randomised
+    with each of PARTS off; the envs take turns; medians over the turns."""
+    task = diagrams.task_config("planar")
+    configs = {"plain": (task, False), "randomised": (task, True)}
+    for name, change in PARTS.items():
+        configs[name] = (
+            task.replace(randomise=dataclasses.replace(task.randomise, **change)),
+            True,
+        )
+    envs = {
+        name: diagrams.ReachEnv(config=config, camera=True, randomise=on)
+        for name, (config, on) in configs.items()
+    }
+    times: dict[str, list[float]] = {name: [] for name in envs}
+    rng = np.random.default_rng(0)
+    for env in envs.values():
+        env.reset(seed=0)
+    for _ in range(turns):
+        for name, env in envs.items():
+            spent = 0.0
+            for step in range(1, steps + 1):
+                action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+                start = time.process_time()
+                _, _, terminated, truncated, _ = env.step(action)
+                spent += time.process_time() - start
+                if terminated or truncated or step % length == 0:
+                    env.reset()
+            times[name].append(1e3 * spent / steps)
+    print("| planar env | CPU ms a step | against plain, median of the turns |")
+    print("|---|---|---|")
+    plain = np.array(times["plain"])
+    for name, spent in times.items():
+        ratio = np.median(np.array(spent) / plain)
+        print(f"| {name} | {np.median(spent):.2f} | {ratio:.3f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--turns", type=int, default=15)
+    parser.add_argument("--parts", action="store_true", help="step costs with each part off")
     args = parser.parse_args()
     print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    if args.parts:
+        step_costs(args.turns)
+        return
     print(
         "| task | episode length | steps per CPU-s, plain | randomised | cost: median (quartiles) |"
     )
