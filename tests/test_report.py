@@ -234,6 +234,17 @@ def test_the_verdict_rule_is_the_papers_mean_inside_our_t_interval_by_hand():
     assert against_paper(np.array([]), 262) == "pending"
 
 
+def test_success_rate_intervals_match_newcombes_published_examples():
+    from training.results.stats import difference_interval, wilson_interval
+
+    # Newcombe, Stat. Med. 17 (1998): 81/263, Wilson score interval (his paper on one rate);
+    # 56/70 - 48/80, the hybrid score interval (method 10 of his paper on differences).
+    assert wilson_interval(81, 263) == pytest.approx((0.2553, 0.3662), abs=1e-4)
+    assert difference_interval((56, 70), (48, 80)) == pytest.approx((0.0524, 0.3339), abs=1e-4)
+    low, high = difference_interval((48, 80), (56, 70))  # the other way round: mirrored
+    assert (low, high) == pytest.approx((-0.3339, -0.0524), abs=1e-4)
+
+
 def test_a_table1_cell_off_the_papers_mean_says_which_side(tmp_path):
     # Planar MLP at 279-281 on three seeds, against the paper's 272: significantly higher.
     steps = range(0, 300_001, 100_000)

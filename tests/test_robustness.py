@@ -44,6 +44,23 @@ def test_a_shift_changes_the_scene_or_the_image_only():
         shift("fog")
 
 
+def test_against_gives_each_shift_its_verdict_by_the_difference_interval(tmp_path):
+    from training.robustness import against, read_baseline
+
+    ours = pd.DataFrame(
+        {"shift": ["none", "darker", "noise"], "success_rate": [0.9, 0.2, 0.5]}
+    ).assign(episodes=50, seed=0)
+    theirs = ours.assign(success_rate=[0.5, 0.6, 0.5]).iloc[::-1]  # rows in another order
+    theirs.to_csv(tmp_path / "robustness.csv", index=False)
+    compared = against(ours, *read_baseline(tmp_path))
+    assert compared["verdict"].tolist() == ["helps", "hurts", "no clear difference"]
+    assert compared["other_success_rate"].tolist() == [0.5, 0.6, 0.5]
+    assert (compared["low"] < compared["high"]).all()
+    pd.DataFrame({"step": [1]}).to_csv(tmp_path / "eval.csv", index=False)
+    with pytest.raises(ValueError, match="not a robustness table"):
+        read_baseline(tmp_path / "eval.csv")
+
+
 @pytest.fixture(scope="module")
 def image_run(tmp_path_factory):
     return trained_run(tmp_path_factory.mktemp("runs"), model="cnn-gn")
@@ -72,6 +89,24 @@ def test_robustness_tables_every_shift_on_the_same_targets(image_run, tmp_path, 
     again = pd.read_csv(image_run.path / "robustness.csv")
     assert list(again["shift"]) == ["none", "noise"]
     assert again.iloc[0].to_dict() == table.iloc[0].to_dict()
+    # Against another model's table: here one whose "none" reached every target.
+    other = tmp_path / "other.csv"
+    table.assign(success_rate=[1.0, 0.0, 0.5]).to_csv(other, index=False)
+    assert (
+        main([str(image_run.path), "--episodes", "2", "--shifts", "none", "--against", str(other)])
+        == 0
+    )
+    text = (image_run.path / "robustness.md").read_text()
+    success = f"{table['success_rate'].iloc[0]:.0%}"
+    assert f"| none | {success} | 100% | " in text and "Mean success over these 1 shifts" in text
+    table.assign(episodes=3).to_csv(other, index=False)
+    assert (
+        main([str(image_run.path), "--episodes", "2", "--shifts", "none", "--against", str(other)])
+        == 2
+    )
+    assert "shift 'none' was run with episodes 3, this one with 2" in capsys.readouterr().err
+    assert main([str(image_run.path), "--against", str(tmp_path / "missing.csv")]) == 2
+    assert "--against: no robustness table at" in capsys.readouterr().err
     assert main([str(image_run.path), "--episodes", "1", "--shifts", "none"]) == 0
     assert "kept" not in capsys.readouterr().out  # other episodes: run again
 

@@ -2,12 +2,17 @@
 closed loop on the same targets.
 
     python -m training.robustness RUN_DIR [--episodes 50] [--shifts none,darker,...]
-        [--model best] [--seed 0]
+        [--model best] [--seed 0] [--against OTHER_RUN_OR_CSV]
 
 Writes into RUN_DIR ``robustness.csv`` and ``robustness.md`` (per shift: success, mean return,
 the encoder's error) and ``robustness.png`` (the policy's first view under each shift). A shift
 that changes nothing of the run's scene (``sun`` where the scene has its sun already) is left
 out and named. It works on any image model, trained with randomisation or without.
+
+With ``--against``, robustness.md also compares each shift's success with another model's
+(its run folder's robustness.csv, or such a file), made on the same episodes and seed: the
+difference with its 95 % interval (Newcombe's, ``training.results.stats``), and a verdict:
+*helps* where the interval lies above 0, *hurts* below, *no clear difference* otherwise.
 
 robustness.csv is rewritten after each shift; a rerun keeps the rows of that file that were
 made with the same model (file and step), episodes and seed, and runs only the other shifts
@@ -27,6 +32,7 @@ from diagrams.shifts import SHIFTS, Shift, changes_the_scene, shift
 from training.evaluate import evaluate
 from training.files import atomic_path, write_text_atomic
 from training.learning.checkpoints import model_path, model_step
+from training.results.stats import difference_interval
 from training.runs.folder import RunFolder
 
 PROG = "python -m training.robustness"
@@ -85,6 +91,74 @@ def markdown(table: pd.DataFrame, run: Path, episodes: int, skipped: list[str]) 
     return "\n".join(lines) + "\n"
 
 
+def read_baseline(other: Path) -> tuple[Path, pd.DataFrame]:
+    """The robustness table of ``other`` (a run folder or the CSV), by shift."""
+    path = other / "robustness.csv" if other.is_dir() else other
+    if not path.is_file():
+        raise FileNotFoundError(f"--against: no robustness table at {path}")
+    table = pd.read_csv(path)
+    missing = {"shift", "success_rate", "episodes", "seed"} - set(table.columns)
+    if missing:
+        raise ValueError(f"--against {path}: not a robustness table (no {', '.join(missing)})")
+    return path, table.set_index("shift")
+
+
+def against(table: pd.DataFrame, path: Path, baseline: pd.DataFrame) -> pd.DataFrame:
+    """Each shift of ``table`` that ``baseline`` (read from ``path``) has too, with both
+    success rates, their difference's 95 % interval and the verdict."""
+    rows = []
+    for row in table.to_dict("records"):
+        if row["shift"] not in baseline.index:
+            continue
+        base = baseline.loc[row["shift"]]
+        for key in ("episodes", "seed"):
+            if int(base[key]) != int(row[key]):
+                raise ValueError(
+                    f"--against {path}: shift {row['shift']!r} was run with {key} "
+                    f"{int(base[key])}, this one with {int(row[key])}: not the same targets"
+                )
+        n = int(row["episodes"])
+        counts = (round(row["success_rate"] * n), n), (round(base["success_rate"] * n), n)
+        low, high = difference_interval(*counts)
+        verdict = "helps" if low > 0 else "hurts" if high < 0 else "no clear difference"
+        rows.append(
+            {
+                "shift": row["shift"],
+                "success_rate": row["success_rate"],
+                "other_success_rate": float(base["success_rate"]),
+                "low": low,
+                "high": high,
+                "verdict": verdict,
+            }
+        )
+    if not rows:
+        raise ValueError(f"--against {path}: it has none of these shifts")
+    return pd.DataFrame(rows)
+
+
+def comparison_markdown(table: pd.DataFrame, other: Path) -> str:
+    lines = [
+        f"Against {other} (the same episodes and seed): the difference of the success rates, "
+        "this model's less the other's, with its 95 % interval (Newcombe's hybrid score).",
+        "",
+        "| shift | success | other's | difference [95 % interval] | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for row in table.itertuples():
+        difference = row.success_rate - row.other_success_rate
+        lines.append(
+            f"| {row.shift} | {row.success_rate:.0%} | {row.other_success_rate:.0%} | "
+            f"{difference:+.0%} [{row.low:+.0%}, {row.high:+.0%}] | {row.verdict} |"
+        )
+    means = table[["success_rate", "other_success_rate"]].mean()
+    lines += [
+        "",
+        f"Mean success over these {len(table)} shifts: {means.iloc[0]:.0%} against "
+        f"{means.iloc[1]:.0%}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog=PROG,
@@ -100,11 +174,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--model", default="best", help="best, final, latest or a step")
     parser.add_argument("--seed", type=int, default=0, help="seeds the episodes' targets")
+    parser.add_argument(
+        "--against", type=Path, metavar="OTHER",
+        help="compare with another model's robustness.csv (its run folder or the file; "
+        "default: none)%(default).0s",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     try:
         shifts = [shift(name.strip()) for name in args.shifts.split(",")]
+        baseline = read_baseline(args.against) if args.against is not None else None
         run = RunFolder(args.run_dir)
         task = run.config.task
         kept = [s for s in shifts if s.name == "none" or changes_the_scene(s, task)]
@@ -138,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             write_text_atomic(run.path / "robustness.csv", pd.DataFrame(rows).to_csv(index=False))
         table = pd.DataFrame(rows)
+        compared = against(table, *baseline) if baseline is not None else None
         picture(
             first_views(task, kept, args.seed), [s.name for s in kept], run.path / "robustness.png"
         )
@@ -146,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     write_text_atomic(run.path / "robustness.csv", table.to_csv(index=False))
     text = markdown(table, run.path, args.episodes, skipped)
+    if compared is not None:
+        text += "\n" + comparison_markdown(compared, baseline[0])
     write_text_atomic(run.path / "robustness.md", text)
     print(text)
     print(f"wrote {run.path}/robustness.csv, robustness.md, robustness.png")

@@ -1,5 +1,6 @@
 """The statistics of a run's curve and of a cell's seeds: the final window, the spreads, the
-t-interval and the verdict rule against the paper (docs/table1.md)."""
+t-interval and the verdict rule against the paper (docs/table1.md); intervals of success rates
+and of their differences."""
 
 from __future__ import annotations
 
@@ -88,3 +89,20 @@ def steps_to_threshold(curve: pd.DataFrame, threshold: float) -> float:
 def budget_mark(budget: int) -> str:
     """A mark for trials of a shorter budget than the paper's 1M steps."""
     return f" (budget {budget:,}, not the paper's 1M)" if budget < paper.BUDGET else ""
+
+
+def wilson_interval(successes: int, trials: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate."""
+    interval = stats.binomtest(successes, trials).proportion_ci(1 - ALPHA, method="wilson")
+    return float(interval.low), float(interval.high)
+
+
+def difference_interval(a: tuple[int, int], b: tuple[int, int]) -> tuple[float, float]:
+    """The 95 % interval of the difference of two success rates, ``a`` less ``b``, each given
+    as (successes, trials): Newcombe's hybrid score interval (1998, his method 10), from the
+    two Wilson intervals. (scipy has no such interval; statsmodels' would be a dependency for
+    one function.)"""
+    (p, (p_low, p_high)), (q, (q_low, q_high)) = ((k / n, wilson_interval(k, n)) for k, n in (a, b))
+    low = p - q - np.hypot(p - p_low, q_high - q)
+    high = p - q + np.hypot(p_high - p, q - q_low)
+    return float(low), float(high)
