@@ -1,0 +1,103 @@
+"""``training.transfer``: models on other arms, and the verdict rules applied to the table."""
+
+import pandas as pd
+import pytest
+
+from tests.helpers import trained_run
+from training.transfer import (
+    fine_tuning_verdicts,
+    main,
+    more_arms_verdicts,
+    transfer_verdicts,
+)
+
+
+def cell(trained_on: str, results: dict[str, list[float]], start: str = "scratch") -> list:
+    """A cell's rows: each arm's success rate for seeds 0, 1, ..."""
+    own = trained_on.split("+")
+    return [
+        {"trained_on": trained_on, "model": "gn-any-arm", "start": start, "seed": seed,
+         "arm": arm, "zero_shot": arm not in own, "success_rate": rate, "episodes": 100}
+        for arm, rates in results.items()
+        for seed, rate in enumerate(rates)
+    ]  # fmt: skip
+
+
+TABLE = pd.DataFrame(
+    cell("planar+planar3", {"planar": [0.9] * 3, "planar3": [0.8] * 3, "planar4": [0.7, 0.75, 0.8]})
+    + cell("planar3", {"planar3": [0.9] * 3, "planar4": [0.3, 0.35, 0.4], "planar": [0, 0.05, 0.1]})
+    + cell("planar", {"planar": [0.9, 0.9], "planar4": [0.8, 0.8]})
+)
+
+
+def test_each_cell_gets_the_transfer_rules_verdict_on_each_arm_it_never_saw():
+    verdicts = transfer_verdicts(TABLE).set_index(["trained_on", "arm"])["verdict"]
+    assert verdicts["planar+planar3", "planar4"] == "transfers"  # 0.75 >= 0.85 / 2, above 10 %
+    assert verdicts["planar3", "planar4"] == "partial"  # 0.35 < 0.9 / 2, above 10 %
+    assert verdicts["planar3", "planar"] == "fails"  # the interval reaches below 10 %
+    assert verdicts["planar", "planar4"] == "inconclusive (2 seeds)"
+    assert len(verdicts) == 4  # no verdict on an arm a cell trained on
+
+
+def test_more_arms_are_compared_with_each_of_their_arms_alone_on_an_arm_neither_saw():
+    verdicts = more_arms_verdicts(TABLE).set_index(["one", "arm"])
+    assert verdicts.loc[("planar3", "planar4"), "verdict"] == "2 arms help"
+    assert verdicts.loc[("planar3", "planar4"), "difference"] == pytest.approx(0.4)
+    assert verdicts.loc[("planar", "planar4"), "verdict"] == "inconclusive (2 seeds)"
+    worse = pd.DataFrame(
+        cell("planar+planar3", {"planar": [0.9] * 3, "planar4": [0.05, 0.1, 0.15]})
+        + cell("planar3", {"planar3": [0.9] * 3, "planar4": [0.3, 0.35, 0.4]})
+    )
+    (row,) = more_arms_verdicts(worse).to_dict("records")
+    assert row["verdict"] == "2 arms hurt" and row["high"] < 0
+
+
+def test_fine_tuning_saves_steps_only_if_every_seed_beats_the_fastest_from_scratch():
+    def reach(start, steps):
+        return [
+            ("planar4", "gn-any-arm", start, seed, s, 1_000_000) for seed, s in enumerate(steps)
+        ]
+
+    columns = ["arm", "model", "start", "seed", "steps", "budget"]
+    tuned = "fine-tuned from planar+planar3"
+    faster = pd.DataFrame(
+        reach(tuned, [0, 25_000, 50_000]) + reach("scratch", [75_000, 1e5, None]), columns=columns
+    )
+    assert fine_tuning_verdicts(faster)["verdict"].tolist() == ["fine-tuning saves steps"]
+    # A fine-tuned seed that never reaches the threshold counts as its whole budget.
+    slower = pd.DataFrame(
+        reach(tuned, [0, 25_000, None]) + reach("scratch", [75_000, 1e5, 1e5]), columns=columns
+    )
+    (row,) = fine_tuning_verdicts(slower).to_dict("records")
+    assert row["verdict"] == "no saving shown" and row["fine_tuned_steps"] == "0 25,000 1,000,000"
+    few = pd.DataFrame(reach(tuned, [0]) + reach("scratch", [75_000, 1e5, 1e5]), columns=columns)
+    assert fine_tuning_verdicts(few)["verdict"].tolist() == ["inconclusive (1 seed)"]
+
+
+@pytest.mark.slow
+def test_the_command_runs_each_model_on_the_arms_it_can_act_on(tmp_path, capsys):
+    graph = trained_run(tmp_path, env="planar3", model="gn-any-arm")
+    mlp = trained_run(tmp_path, env="planar3", model="mlp")
+    out = tmp_path / "transfer.csv"
+    args = [str(graph.path), str(mlp.path), "--arms", "planar3,planar4", "--episodes", "1"]
+    assert main([*args, "--out", str(out)]) == 0
+    table = pd.read_csv(out)
+    assert list(zip(table["run"], table["arm"], table["zero_shot"], strict=True)) == [
+        (graph.path.name, "planar3", False), (graph.path.name, "planar4", True),
+        (mlp.path.name, "planar3", False),
+    ]  # fmt: skip
+    assert (table["wilson_low"] <= table["success_rate"]).all()
+    assert (table["success_rate"] <= table["wilson_high"]).all()
+    text = out.with_suffix(".md").read_text()
+    assert "| planar3 " in text and "## More arms against one\n\nnone" in text
+    assert "inconclusive (1 seed)" in text  # the graph model on planar4
+    capsys.readouterr()
+    assert main([*args, "--out", str(out)]) == 0  # a rerun keeps what it made
+    assert capsys.readouterr().out.count("kept from transfer.csv") == 3
+    assert pd.read_csv(out).equals(table)
+    assert main([str(tmp_path / "nothing"), "--arms", "planar", "--out", str(out)]) == 2
+    assert "run folder" in capsys.readouterr().err
+    assert (
+        main([str(graph.path), "--arms", "planar4,sdf/planar4.task.toml", "--out", str(out)]) == 2
+    )
+    assert "--arms names a task twice: planar4, planar4" in capsys.readouterr().err
