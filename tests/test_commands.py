@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-COMMANDS = ("train", "evaluate", "experiment", "report", "robustness", "encoder_probe",
+COMMANDS = ("train", "evaluate", "experiment", "report", "robustness", "transfer", "encoder_probe",
             "encoder_reach", "export_results", "describe_models")  # fmt: skip
 
 

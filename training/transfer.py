@@ -277,8 +277,12 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("runs", type=Path, nargs="+", metavar="RUN")
-    parser.add_argument("--arms", required=True, help="comma-separated tasks or task files")
-    parser.add_argument("--out", type=Path, required=True, help="the table (.csv); .md beside")
+    parser.add_argument(
+        "--arms", required=True, help="comma-separated tasks or task files%(default).0s"
+    )
+    parser.add_argument(
+        "--out", type=Path, required=True, help="the table (.csv); .md beside%(default).0s"
+    )
     parser.add_argument("--episodes", type=int, default=100, help="episodes on each arm")
     parser.add_argument("--model", default="best", help="best, final, latest or a step")
     parser.add_argument("--seed", type=int, default=0, help="seeds the episodes' targets")
