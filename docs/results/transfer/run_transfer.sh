@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# Transfer across arms, the planar experiment (README.md here), in one lane: one trial at a
-# time on one core (one env process, one update thread), state models, 1M steps each, in the
-# order that informs most:
+# Transfer across arms (README.md here), in one lane: one trial at a time on one core (one env
+# process, one update thread), state models, 1M steps each, in the order that informs most.
+# PART planar (the default):
 #   1. gn-any-arm on planar+planar3, seeds 0-2: one policy trained on two arms;
 #   2. gn-any-arm on planar3 alone, seeds 1-2 (seed 0 is the pilot of runs/, copied in: the
 #      same trial, so the grid skips it as finished);
@@ -9,28 +9,47 @@
 #   4. each planar+planar3 seed fine-tuned on planar4, from its best model;
 #   5. the MLP on planar3, seeds 0-2: what one arm's training gives a model that cannot transfer;
 #   6. `training.transfer` over them all: OUT_DIR/transfer.csv and .md, the verdicts.
+# PART 3d (grid transfer-3d), into its own OUT_DIR:
+#   1. gn-any-arm on iiwa and on panda, seeds 0-2, seed by seed;
+#   2. each seed fine-tuned on the other arm, from its best model;
+#   3. `training.transfer` over them all, on iiwa and panda.
 # Run it from inside a frozen checkout (Python imports `training` from the working directory).
 # Rerunning skips finished trials and resumes interrupted ones from their checkpoints (every
 # 25k steps).
-# Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python docs/results/transfer/run_transfer.sh OUT_DIR
+# Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python docs/results/transfer/run_transfer.sh \
+#   OUT_DIR [planar|3d]
 set -uo pipefail
-out=${1:?usage: run_transfer.sh OUT_DIR}
+out=${1:?usage: run_transfer.sh OUT_DIR [planar|3d]}
+part=${2:-planar}
 py=${PYTHON:-.venv/bin/python}
 trial() {  # ENV MODEL SEED [more training.experiment flags]
   "$py" -m training.experiment --steps 1000000 --cpus-per-trial 1 --set update_threads=1 \
     --set checkpoint_every=25000 --out "$out" --preset table1 --env "$1" --models "$2" \
     --seeds "$3-$3" "${@:4}" || echo "FAILED: $*"
 }
+case "$part" in planar | 3d) ;; *) echo "unknown part $part: planar or 3d" >&2; exit 2;; esac
 mkdir -p "$out"
-pilot=planar3-gn-any-arm-table1-seed0
-[ -e "$out/$pilot" ] || cp -r "docs/results/transfer/runs/$pilot" "$out/"
-for seed in 0 1 2; do trial planar,planar3 gn-any-arm "$seed"; done
-for seed in 1 2; do trial planar3 gn-any-arm "$seed"; done
-for seed in 0 1 2; do trial planar4 gn-any-arm "$seed"; done
-for seed in 0 1 2; do
-  trial planar4 gn-any-arm "$seed" --set init_from="$out/planar+planar3-gn-any-arm-table1-seed$seed"
-done
-for seed in 0 1 2; do trial planar3 mlp "$seed"; done
-"$py" -m training.transfer "$out"/*/ --arms planar,planar3,planar4 --episodes 100 \
-  --out "$out/transfer.csv" || echo "FAILED: training.transfer"
-echo "transfer, planar: done"
+case "$part" in
+  planar)
+    pilot=planar3-gn-any-arm-table1-seed0
+    [ -e "$out/$pilot" ] || cp -r "docs/results/transfer/runs/$pilot" "$out/"
+    for seed in 0 1 2; do trial planar,planar3 gn-any-arm "$seed"; done
+    for seed in 1 2; do trial planar3 gn-any-arm "$seed"; done
+    for seed in 0 1 2; do trial planar4 gn-any-arm "$seed"; done
+    for seed in 0 1 2; do
+      two_arms="$out/planar+planar3-gn-any-arm-table1-seed$seed"
+      trial planar4 gn-any-arm "$seed" --set init_from="$two_arms"
+    done
+    for seed in 0 1 2; do trial planar3 mlp "$seed"; done
+    arms=planar,planar3,planar4;;
+  3d)
+    for seed in 0 1 2; do trial iiwa gn-any-arm "$seed"; trial panda gn-any-arm "$seed"; done
+    for seed in 0 1 2; do
+      trial panda gn-any-arm "$seed" --set init_from="$out/iiwa-gn-any-arm-table1-seed$seed"
+      trial iiwa gn-any-arm "$seed" --set init_from="$out/panda-gn-any-arm-table1-seed$seed"
+    done
+    arms=iiwa,panda;;
+esac
+"$py" -m training.transfer "$out"/*/ --arms "$arms" --episodes 100 --out "$out/transfer.csv" \
+  || echo "FAILED: training.transfer"
+echo "transfer, $part: done"
