@@ -80,12 +80,13 @@ def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, se
         config = run.config
         trained_on = config.arms.split("+")
         file = model_path(run, which)
-        own = {"model_file": str(file), "model_step": model_step(file), "episodes": episodes}
-        own["eval_seed"] = seed
+        own = {"model_file": str(file), "model_step": model_step(file), "episodes": episodes,
+               "eval_seed": seed}  # fmt: skip
         cell = dict(zip(("trained_on", "model", "start"), cell_of(run), strict=True))
+        any_arm = variant(config.model).any_arm
         for arm in arms:
             zero_shot = names[arm] not in trained_on
-            if zero_shot and not variant(config.model).any_arm:
+            if zero_shot and not any_arm:
                 continue  # sized by the joint count: its own arm only
             key = (run.path.name, names[arm])
             if key in kept and all(str(kept[key][k]) == str(v) for k, v in own.items()):
