@@ -1,5 +1,8 @@
 """Closed-loop evaluation's cost per control step, wall and CPU, at 1 and 2 PyTorch threads:
 what ``training.evaluate`` (and so ``training.robustness``) spends per step of a trained run.
+For an image model, also the policy's part of a step on one thread: its action and the
+encoder's estimate of the target from one pass of the encoder (``DeterministicPolicy``), against
+SB3's ``predict`` and the encoder's own ``predict``, a pass each.
 
     python benchmarks/closed_loop.py RUN_DIR [--episodes 3] [--repeats 2]
 
@@ -15,36 +18,19 @@ import platform
 import time
 from pathlib import Path
 
-import torch._dynamo  # noqa: F401  (before any rendering: see training.evaluate)
+import numpy as np
+import torch as th
 
-from diagrams import build_reach_diagram
 from diagrams.closed_loop import ClosedLoop
+from diagrams.config import TaskConfig
 from diagrams.task import sample_target
-from models import variant
+from training.evaluate import policy_loop
 from training.learning.algorithm import torch_threads
-from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
-from training.runs.folder import RunFolder
-
-
-def closed_loop(run: RunFolder) -> ClosedLoop:
-    """The run's best model in closed loop, as ``training.evaluate`` builds it."""
-    config = run.config
-    images = variant(config.model).uses_images
-    reach = build_reach_diagram(config.task, camera=False)
-    spec = reach.observation_spec(images)
-    policy, _ = load_policy(
-        model_path(run, "best"), config, spec.observation_space(), spec.action_space(),
-        reach.graph,
-    )  # fmt: skip
-    policy = DeterministicPolicy(policy)
-    estimate = policy.predict_target if images and policy.estimates_target else None
-    return ClosedLoop(config.task, policy, camera=images, predict_target=estimate)
+from training.learning.checkpoints import DeterministicPolicy
 
 
 def per_step(loop: ClosedLoop, episodes: int, threads: int) -> tuple[float, float]:
     """(wall, CPU) milliseconds per control step over ``episodes`` episodes of seed 0."""
-    import numpy as np
-
     rng = np.random.default_rng(0)
     steps = 0
     wall, cpu = time.perf_counter(), time.process_time()
@@ -55,6 +41,39 @@ def per_step(loop: ClosedLoop, episodes: int, threads: int) -> tuple[float, floa
     return 1000 * wall / steps, 1000 * cpu / steps
 
 
+def policy_part(
+    closed: DeterministicPolicy, task: TaskConfig, frames: int, repeats: int
+) -> dict[str, list[float]]:
+    """CPU ms per step of the action and the estimate, one pass of the encoder or two, on the
+    observations of ``frames`` random-action steps of the run's own env."""
+    import diagrams
+
+    policy = closed.policy
+    env = diagrams.ReachEnv(config=task, camera=True)
+    observations = [env.reset(seed=0)[0]]
+    for _ in range(frames - 1):
+        observations.append(env.step(env.action_space.sample())[0])
+    env.close()
+
+    def one_pass(observation: dict) -> None:
+        closed(observation), closed.predict_target(observation)
+
+    def two_passes(observation: dict) -> None:
+        policy.predict(observation, deterministic=True)
+        with th.no_grad():
+            policy.encoder.predict(th.as_tensor(observation["image"][None]))
+
+    costs = {"one pass": [], "two passes": []}
+    with torch_threads(1):
+        for _ in range(repeats):
+            for name, act in (("one pass", one_pass), ("two passes", two_passes)):
+                cpu = time.process_time()
+                for observation in observations:
+                    act(observation)
+                costs[name].append(1000 * (time.process_time() - cpu) / frames)
+    return costs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
@@ -62,15 +81,21 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
     print(f"# {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    run = RunFolder(args.run_dir)
-    loop = closed_loop(run)
+    built = policy_loop(args.run_dir)  # the best model, as training.evaluate builds it
+    loop = built.loop
     per_step(loop, 1, 1)  # warm-up
-    print(f"{run.path.name}: {args.episodes} episodes a setting, best model")
+    print(f"{args.run_dir.name}: {args.episodes} episodes a setting, best model")
     print("threads | wall ms/step | CPU ms/step")
     for _ in range(args.repeats):
         for threads in (1, 2):
             wall, cpu = per_step(loop, args.episodes, threads)
             print(f"{threads} | {wall:.1f} | {cpu:.1f}", flush=True)
+    if built.sees:
+        costs = policy_part(built.policy, built.config.task, 200, 3 * args.repeats)
+        print("the policy's part, CPU ms/step (one thread; median of the repeats)")
+        for name, values in costs.items():
+            listed = ", ".join(f"{v:.2f}" for v in values)
+            print(f"{name} | {np.median(values):.2f} ({listed})")
 
 
 if __name__ == "__main__":

@@ -172,6 +172,15 @@ class ReachPolicy(ActorCriticPolicy):
                 [self.encoder.features(images[i : i + chunk]) for i in range(0, len(images), chunk)]
             )
 
+    def obs_to_tensor(self, observation):
+        """SB3's, passing through image features computed beforehand under ``FEATURES_KEY``
+        (a batch's, as ``image_features`` gives them), which its observation space lacks."""
+        if not isinstance(observation, dict) or FEATURES_KEY not in observation:
+            return super().obs_to_tensor(observation)
+        rest = {key: value for key, value in observation.items() if key != FEATURES_KEY}
+        tensors, vectorized = super().obs_to_tensor(rest)
+        return {**tensors, FEATURES_KEY: th.as_tensor(observation[FEATURES_KEY])}, vectorized
+
     def forward(self, obs, deterministic: bool = False):
         """SB3's action step; it keeps (frames, features) for the rollout buffer."""
         if self.uses_images and FEATURES_KEY not in obs:

@@ -167,6 +167,38 @@ def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_pat
 
 
 @pytest.mark.slow
+def test_the_action_and_the_target_estimate_share_one_pass_of_the_encoder(trained_run):
+    """Regression: the estimate ran the encoder a second time on the action's frame. Both
+    stay what SB3's predict and the encoder's own predict give."""
+    import torch as th
+
+    from training.learning.checkpoints import DeterministicPolicy, load_policy
+
+    config = RunFolder(trained_run).config
+    env = diagrams.ReachEnv(config=config.task, camera=True)
+    spaces = env.observation_space, env.action_space, env.kinematic_graph
+    policy = load_policy(trained_run / "best_model.zip", config, *spaces)[0]
+    closed = DeterministicPolicy(policy)
+    passes = []
+    policy.encoder.conv1.register_forward_hook(lambda *_: passes.append(1))
+    observation, _ = env.reset(seed=3)
+    for step in range(4):
+        before = len(passes)
+        if step % 2:  # either order: the estimate first, or the action
+            target, action = closed.predict_target(observation), closed(observation)
+        else:
+            action, target = closed(observation), closed.predict_target(observation)
+        closed(observation)  # the same frame again: its features are kept
+        assert len(passes) - before == 1
+        np.testing.assert_array_equal(action, policy.predict(observation, deterministic=True)[0])
+        with th.no_grad():
+            alone = policy.encoder.predict(th.as_tensor(observation["image"][None]))[0].numpy()
+        np.testing.assert_array_equal(target, alone)
+        observation, *_ = env.step(np.ones_like(action))  # a new frame: the arm moves
+    env.close()
+
+
+@pytest.mark.slow
 def test_evaluate_bad_input_is_a_clear_error(tmp_path, capsys, trained_run):
     assert main([str(tmp_path / "missing")]) == 2
     assert "missing does not exist" in capsys.readouterr().err

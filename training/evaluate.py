@@ -23,9 +23,10 @@ import pyarrow as pa
 from training.runs.folder import is_step
 
 if TYPE_CHECKING:
-    from diagrams.closed_loop import Episode
+    from diagrams.closed_loop import ClosedLoop, Episode
     from diagrams.shifts import Shift
     from training.learning.checkpoints import DeterministicPolicy
+    from training.settings.config import TrainConfig
 
 PROG = "python -m training.evaluate"
 VIDEO_SIZE = 400  # px: each 100x100 view scaled up 4x, nearest neighbour
@@ -160,40 +161,40 @@ def per_target(episodes: list[Episode], target_scale: float, bins: int = 4) -> l
     return rows
 
 
-def evaluate(
+@dataclasses.dataclass(frozen=True)
+class PolicyLoop:
+    """A run's trained policy in closed loop (``policy_loop``), and what it was built from."""
+
+    loop: ClosedLoop
+    policy: DeterministicPolicy  # the trained policy the loop drives (before any wrapper)
+    config: TrainConfig  # the run's, on the arm the policy acts on
+    model: Path  # the model file
+    step: int  # its training step
+    sees: bool  # whether it sees the camera (an image model, or one driven by an encoder)
+
+
+def policy_loop(
     run_dir: Path,
-    episodes: int,
     which: str = "best",
     seed: int = 0,
-    export: Path | None = None,
-    video: Path | None = None,
-    video_episodes: int = 5,
-    meshcat: bool = False,
-    progress: bool = True,
     target_from: Path | None = None,
     target_model: str = "best",
     env: str | None = None,
     shift: Shift | None = None,
-) -> dict:
-    """Run ``episodes`` closed-loop episodes of ``run_dir``'s policy (``which`` model); with
-    ``target_from``, a state policy acts on that image run's encoder's estimate of the target;
-    with ``env`` (a task or a task file), on that arm instead of its own: zero-shot; with
-    ``shift``, an image policy sees its scene under that visual shift (the same targets)."""
-    import imageio.v2 as imageio
-    import pyarrow.parquet as pq
+    record_frames: bool = False,
+    meshcat=None,
+) -> PolicyLoop:
+    """``run_dir``'s ``which`` model as a ClosedLoop; ``evaluate``'s options, the same meaning.
 
-    # Before any rendering: with a CUDA build of torch, importing triton after VTK has rendered
-    # crashes the process, and the policy's loading may import it.
+    Imports torch._dynamo first: with a CUDA build of torch, importing triton after VTK has
+    rendered crashes the process, and the policy's loading may import it.
+    """
     import torch._dynamo  # noqa: F401
-    from tqdm import tqdm
 
     from diagrams import build_reach_diagram
     from diagrams.closed_loop import ClosedLoop
     from diagrams.config import task_config
-    from diagrams.task import sample_target
     from models import variant
-    from training.files import atomic_path
-    from training.learning.algorithm import torch_threads
     from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
     from training.runs.folder import RunFolder, same_arm
     from training.settings.config import ENV_PRESET
@@ -218,7 +219,7 @@ def evaluate(
         other_arm=other_arm,
     )  # fmt: skip
     print(f"model: {path} (step {step:,})", flush=True)
-    policy = DeterministicPolicy(policy)
+    policy = trained = DeterministicPolicy(policy)
     task = config.task
     if target_from is not None:
         source = RunFolder(target_from)
@@ -246,19 +247,53 @@ def evaluate(
             raise ValueError(f"{run_dir} is a state model ({config.model}): it sees no images")
         task = shift.scene(task)
         policy = ShiftedView(policy, shift, seed)
-    visualizer = None
-    if meshcat:
-        from pydrake.geometry import StartMeshcat
-
-        visualizer = StartMeshcat()
     loop = ClosedLoop(
         task,
         policy,
         camera=sees,
         predict_target=policy.predict_target if sees and policy.estimates_target else None,
-        record_frames=video is not None,
-        meshcat=visualizer,
+        record_frames=record_frames,
+        meshcat=meshcat,
     )
+    return PolicyLoop(loop, trained, config, path, step, sees)
+
+
+def evaluate(
+    run_dir: Path,
+    episodes: int,
+    which: str = "best",
+    seed: int = 0,
+    export: Path | None = None,
+    video: Path | None = None,
+    video_episodes: int = 5,
+    meshcat: bool = False,
+    progress: bool = True,
+    target_from: Path | None = None,
+    target_model: str = "best",
+    env: str | None = None,
+    shift: Shift | None = None,
+) -> dict:
+    """Run ``episodes`` closed-loop episodes of ``run_dir``'s policy (``which`` model); with
+    ``target_from``, a state policy acts on that image run's encoder's estimate of the target;
+    with ``env`` (a task or a task file), on that arm instead of its own: zero-shot; with
+    ``shift``, an image policy sees its scene under that visual shift (the same targets)."""
+    import imageio.v2 as imageio
+    import pyarrow.parquet as pq
+    from tqdm import tqdm
+
+    from diagrams.task import sample_target
+    from training.files import atomic_path
+    from training.learning.algorithm import torch_threads
+
+    visualizer = None
+    if meshcat:
+        from pydrake.geometry import StartMeshcat
+
+        visualizer = StartMeshcat()
+    built = policy_loop(
+        run_dir, which, seed, target_from, target_model, env, shift, video is not None, visualizer
+    )
+    loop, config, path, step, sees = built.loop, built.config, built.model, built.step, built.sees
     rng = np.random.default_rng(seed)
     results = []
     with contextlib.ExitStack() as files:

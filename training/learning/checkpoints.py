@@ -26,6 +26,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import VecEnv
 
 from models import ReachPolicy, variant
+from models.input_models import FEATURES_KEY
 from models.variants import SIZED_BY_JOINTS
 from training.files import atomic_path, check_plain_file, read_json
 from training.learning.algorithm import EncoderPPO, build_model
@@ -338,12 +339,25 @@ def rng_states(env: VecEnv) -> dict:
 
 
 class DeterministicPolicy:
-    """A ReachPolicy as the callable PolicySystem expects; the encoder's target estimate too."""
+    """A ReachPolicy as the callable PolicySystem expects; the encoder's target estimate too.
+
+    The encoder runs once a camera frame: the action and the estimate of one control step share
+    the last frame's features (BENCHMARKS.md, "Closed-loop evaluation").
+    """
 
     def __init__(self, policy) -> None:
         self.policy = policy
+        self._frame: tuple[np.ndarray, th.Tensor] | None = None  # the last image, its features
+
+    def _features(self, image: np.ndarray) -> th.Tensor:
+        if self._frame is None or not np.array_equal(self._frame[0], image):
+            features = self.policy.image_features(th.as_tensor(image[None]))
+            self._frame = (image.copy(), features)
+        return self._frame[1]
 
     def __call__(self, observation: dict) -> np.ndarray:
+        if self.policy.uses_images:
+            observation = {**observation, FEATURES_KEY: self._features(observation["image"])}
         return self.policy.predict(observation, deterministic=True)[0]
 
     @property
@@ -353,13 +367,10 @@ class DeterministicPolicy:
         return encoder is not None and encoder.objective.labels == "target"
 
     def predict_target(self, observation: dict) -> np.ndarray:
-        import torch as th
-
         if not self.estimates_target:
             raise ValueError("this policy's encoder does not predict the target")
-        image = th.as_tensor(observation["image"][None])
         with th.no_grad():
-            return self.policy.encoder.predict(image)[0].numpy()
+            return self.policy.encoder.head(self._features(observation["image"]))[0].numpy()
 
 
 def model_path(run, which: str) -> Path:
