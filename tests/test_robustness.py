@@ -59,6 +59,9 @@ def test_against_gives_each_shift_its_verdict_by_the_difference_interval(tmp_pat
     pd.DataFrame({"step": [1]}).to_csv(tmp_path / "eval.csv", index=False)
     with pytest.raises(ValueError, match="not a robustness table"):
         read_baseline(tmp_path / "eval.csv")
+    (tmp_path / "link.csv").symlink_to(tmp_path / "robustness.csv")  # a file from elsewhere
+    with pytest.raises(ValueError, match="not a plain file"):
+        read_baseline(tmp_path / "link.csv")
 
 
 @pytest.fixture(scope="module")

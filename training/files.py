@@ -7,6 +7,7 @@ memory.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -15,7 +16,10 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # The most a text record (config.json, eval.csv, RNG states, abandoned.json) may weigh: far
 # above any real one (the RNG states of 20 envs are about 0.2 MB), far below a memory's worth.
@@ -109,3 +113,27 @@ def read_json(path: Path) -> Any:
         return json.loads(text)
     except (json.JSONDecodeError, RecursionError) as error:
         raise ValueError(f"{path} is not readable JSON: {type(error).__name__}: {error}") from None
+
+
+def read_table(path: Path) -> pd.DataFrame:
+    """The CSV record ``path`` (``read_record``) as a table; a ValueError if it is not CSV."""
+    import pandas as pd  # here: most importers of this module (configs, run folders) need none
+
+    return pd.read_csv(io.StringIO(read_record(path)))
+
+
+def earlier_rows(path: Path, by: tuple[str, ...], columns: tuple[str, ...]) -> dict[tuple, dict]:
+    """The rows of an earlier CSV table that a rerun may keep, by their values of ``by``; none if
+    the file is missing, unreadable, or lacks one of ``by`` and ``columns``."""
+    try:
+        table = read_table(path)
+    except (OSError, ValueError):
+        return {}
+    if not {*by, *columns} <= set(table.columns):
+        return {}
+    return {tuple(row[key] for key in by): row for row in table.to_dict("records")}
+
+
+def made_with(row: dict, settings: dict) -> bool:
+    """Whether a table's row was made with ``settings`` (compared as text, as a CSV holds them)."""
+    return all(str(row[key]) == str(value) for key, value in settings.items())

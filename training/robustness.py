@@ -30,7 +30,7 @@ import pandas as pd
 
 from diagrams.shifts import SHIFTS, Shift, changes_the_scene, shift
 from training.evaluate import evaluate
-from training.files import atomic_path, write_text_atomic
+from training.files import atomic_path, earlier_rows, made_with, read_table, write_text_atomic
 from training.learning.checkpoints import model_path, model_step
 from training.results.stats import difference_interval
 from training.runs.folder import RunFolder
@@ -96,7 +96,7 @@ def read_baseline(other: Path) -> tuple[Path, pd.DataFrame]:
     path = other / "robustness.csv" if other.is_dir() else other
     if not path.is_file():
         raise FileNotFoundError(f"--against: no robustness table at {path}")
-    table = pd.read_csv(path)
+    table = read_table(path)
     missing = {"shift", "success_rate", "episodes", "seed"} - set(table.columns)
     if missing:
         raise ValueError(f"--against {path}: not a robustness table (no {', '.join(missing)})")
@@ -192,14 +192,15 @@ def main(argv: list[str] | None = None) -> int:
         path = model_path(run, args.model)
         same = {"episodes": args.episodes, "seed": args.seed, "model": str(path)}
         same["step"] = model_step(path)
-        done = _finished_rows(run.path / "robustness.csv", same)
+        done = earlier_rows(run.path / "robustness.csv", ("shift",), tuple(same))
         rows = []
         for change in kept:
-            if change.name in done:
+            row = done.get((change.name,))
+            if row is not None and made_with(row, same):
                 print(
                     f"shift {change.name!r}: kept from robustness.csv (same model, episodes, seed)"
                 )
-                rows.append(done[change.name])
+                rows.append(row)
                 continue
             print(f"shift {change.name!r}: {change.description}", flush=True)
             summary = evaluate(
@@ -233,22 +234,6 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"wrote {run.path}/robustness.csv, robustness.md, robustness.png")
     return 0
-
-
-def _finished_rows(path: Path, same: dict) -> dict[str, dict]:
-    """The rows of an earlier robustness.csv made with ``same`` settings, by shift; none if it
-    is missing, unreadable or of another shape."""
-    try:
-        table = pd.read_csv(path)
-    except (OSError, ValueError):
-        return {}
-    if not set(same) <= set(table.columns):
-        return {}
-    rows = {}
-    for row in table.to_dict("records"):
-        if all(str(row[key]) == str(value) for key, value in same.items()):
-            rows[row["shift"]] = row
-    return rows
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from training.files import write_text_atomic
+from training.files import earlier_rows, made_with, write_text_atomic
 from training.results.stats import (
     ALPHA,
     MIN_SEEDS,
@@ -73,7 +73,7 @@ def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, se
     names = {arm: task_config(arm).name for arm in arms}  # a task file's path: its task's name
     if len(set(names.values())) < len(arms):
         raise ValueError(f"--arms names a task twice: {', '.join(names.values())}")
-    kept = _kept_rows(out)
+    kept = earlier_rows(out, ("run", "arm"), SAME)
     rows = []
     for path in runs:
         run = RunFolder(path)
@@ -88,10 +88,10 @@ def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, se
             zero_shot = names[arm] not in trained_on
             if zero_shot and not any_arm:
                 continue  # sized by the joint count: its own arm only
-            key = (run.path.name, names[arm])
-            if key in kept and all(str(kept[key][k]) == str(v) for k, v in own.items()):
+            row = kept.get((run.path.name, names[arm]))
+            if row is not None and made_with(row, own):
                 print(f"{run.path.name} on {names[arm]}: kept from {out.name}")
-                rows.append(kept[key])
+                rows.append(row)
                 continue
             print(f"{run.path.name} on {names[arm]}", flush=True)
             summary = evaluate(run.path, episodes, which, seed, progress=False, env=arm)
@@ -308,17 +308,6 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
     return 0
-
-
-def _kept_rows(path: Path) -> dict[tuple[str, str], dict]:
-    """An earlier table's rows by (run, arm); none if it is missing or of another shape."""
-    try:
-        table = pd.read_csv(path)
-    except (OSError, ValueError):
-        return {}
-    if not {"run", "arm", *SAME} <= set(table.columns):
-        return {}
-    return {(row["run"], row["arm"]): row for row in table.to_dict("records")}
 
 
 if __name__ == "__main__":
