@@ -35,16 +35,21 @@ PARTS = {
 }
 
 
-def steps_per_second(env: diagrams.ReachEnv, steps: int, length: int) -> float:
+def stepping(env: diagrams.ReachEnv, steps: int, length: int) -> tuple[float, float]:
+    """CPU seconds of ``steps`` random-action steps (seed 0), episodes cut at ``length``:
+    (all, the steps alone, resets not counted)."""
     rng = np.random.default_rng(0)
+    in_steps = 0.0
     start = time.process_time()
     env.reset()
     for step in range(1, steps + 1):
         action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        before = time.process_time()
         _, _, terminated, truncated, _ = env.step(action)
+        in_steps += time.process_time() - before
         if terminated or truncated or step % length == 0:
             env.reset()
-    return steps / (time.process_time() - start)
+    return time.process_time() - start, in_steps
 
 
 def reset_costs(env: diagrams.ReachEnv, resets: int) -> tuple[float, float]:
@@ -75,20 +80,11 @@ def step_costs(turns: int, steps: int = 240, length: int = 60) -> None:
         for name, (config, on) in configs.items()
     }
     times: dict[str, list[float]] = {name: [] for name in envs}
-    rng = np.random.default_rng(0)
     for env in envs.values():
         env.reset(seed=0)
     for _ in range(turns):
         for name, env in envs.items():
-            spent = 0.0
-            for step in range(1, steps + 1):
-                action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
-                start = time.process_time()
-                _, _, terminated, truncated, _ = env.step(action)
-                spent += time.process_time() - start
-                if terminated or truncated or step % length == 0:
-                    env.reset()
-            times[name].append(1e3 * spent / steps)
+            times[name].append(1e3 * stepping(env, steps, length)[1] / steps)
     print("| planar env | CPU ms a step | against plain, median of the turns |")
     print("|---|---|---|")
     plain = np.array(times["plain"])
@@ -120,7 +116,7 @@ def main() -> None:
             rates = {False: [], True: []}
             for _ in range(args.turns):
                 for on, env in envs.items():
-                    rates[on].append(steps_per_second(env, args.steps, length))
+                    rates[on].append(args.steps / stepping(env, args.steps, length)[0])
             plain, randomised = (float(np.median(rates[on])) for on in (False, True))
             costs = 1 - np.array(rates[True]) / np.array(rates[False])  # turn by turn
             low, high = np.percentile(costs, [25, 75])
