@@ -50,9 +50,11 @@ def policy_part(
 
     policy = closed.policy
     env = diagrams.ReachEnv(config=task, camera=True)
+    env.action_space.seed(0)
     observations = [env.reset(seed=0)[0]]
-    for _ in range(frames - 1):
-        observations.append(env.step(env.action_space.sample())[0])
+    while len(observations) < frames:
+        observation, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        observations.append(env.reset()[0] if terminated or truncated else observation)
     env.close()
 
     def one_pass(observation: dict) -> None:
@@ -90,7 +92,7 @@ def main() -> None:
         for threads in (1, 2):
             wall, cpu = per_step(loop, args.episodes, threads)
             print(f"{threads} | {wall:.1f} | {cpu:.1f}", flush=True)
-    if built.sees:
+    if built.sees and built.policy.estimates_target:  # an image model's own encoder
         costs = policy_part(built.policy, built.config.task, 200, 3 * args.repeats)
         print("the policy's part, CPU ms/step (one thread; median of the repeats)")
         for name, values in costs.items():

@@ -179,7 +179,8 @@ class ReachPolicy(ActorCriticPolicy):
             return super().obs_to_tensor(observation)
         rest = {key: value for key, value in observation.items() if key != FEATURES_KEY}
         tensors, vectorized = super().obs_to_tensor(rest)
-        return {**tensors, FEATURES_KEY: th.as_tensor(observation[FEATURES_KEY])}, vectorized
+        features = th.as_tensor(observation[FEATURES_KEY], device=self.device)
+        return {**tensors, FEATURES_KEY: features}, vectorized
 
     def forward(self, obs, deterministic: bool = False):
         """SB3's action step; it keeps (frames, features) for the rollout buffer."""

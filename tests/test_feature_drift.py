@@ -25,7 +25,9 @@ def image_run(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_every_saved_model_in_step_order_against_the_previous_and_the_first(image_run, capsys):
+def test_every_saved_model_in_step_order_against_the_previous_and_the_first(
+    image_run, capsys, tmp_path
+):
     assert main([str(image_run.path), "--frames", "2", "--episodes", "1"]) == 0
     table = rows(image_run.path / "feature_drift.csv")
     steps = [int(row["step"]) for row in table]
@@ -42,6 +44,12 @@ def test_every_saved_model_in_step_order_against_the_previous_and_the_first(imag
     assert main([str(image_run.path), "--frames", "2", "--episodes", "1"]) == 0
     assert capsys.readouterr().out.count("scores kept from feature_drift.csv") == len(table)
     assert rows(image_run.path / "feature_drift.csv") == table
+    numbers = [str(image_run.path), "--models", "256", "--frames", "2", "--episodes", "1"]
+    numbers += ["--out", str(tmp_path / "numbers.csv")]  # a column of numbers only
+    assert main(numbers) == 0
+    capsys.readouterr()
+    assert main(numbers) == 0
+    assert "256: scores kept from numbers.csv" in capsys.readouterr().out
 
 
 @pytest.mark.slow
@@ -52,3 +60,5 @@ def test_bad_models_and_a_state_run_are_clear_errors(image_run, tiny_run, capsys
     assert "no checkpoint at step 999" in capsys.readouterr().err
     assert main([str(tiny_run().path), "--episodes", "0"]) == 2
     assert "state model" in capsys.readouterr().err
+    assert main([str(image_run.path), "--episodes", "0", "--out", str(image_run.path)]) == 2
+    assert "is a folder" in capsys.readouterr().err

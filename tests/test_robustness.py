@@ -59,6 +59,15 @@ def test_against_gives_each_shift_its_verdict_by_the_difference_interval(tmp_pat
     pd.DataFrame({"step": [1]}).to_csv(tmp_path / "eval.csv", index=False)
     with pytest.raises(ValueError, match="not a robustness table"):
         read_baseline(tmp_path / "eval.csv")
+    pd.concat([theirs, theirs]).to_csv(tmp_path / "twice.csv", index=False)
+    with pytest.raises(ValueError, match="a shift has more than one row"):
+        read_baseline(tmp_path / "twice.csv")
+    theirs.assign(seed="zero").to_csv(tmp_path / "words.csv", index=False)
+    with pytest.raises(ValueError, match="must be numbers"):
+        read_baseline(tmp_path / "words.csv")
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(ValueError, match=r"empty\.csv is not a readable CSV table"):
+        read_baseline(tmp_path / "empty.csv")
     (tmp_path / "link.csv").symlink_to(tmp_path / "robustness.csv")  # a file from elsewhere
     with pytest.raises(ValueError, match="not a plain file"):
         read_baseline(tmp_path / "link.csv")

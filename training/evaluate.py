@@ -23,6 +23,8 @@ import pyarrow as pa
 from training.runs.folder import is_step
 
 if TYPE_CHECKING:
+    from pydrake.geometry import Meshcat
+
     from diagrams.closed_loop import ClosedLoop, Episode
     from diagrams.shifts import Shift
     from training.learning.checkpoints import DeterministicPolicy
@@ -171,6 +173,7 @@ class PolicyLoop:
     model: Path  # the model file
     step: int  # its training step
     sees: bool  # whether it sees the camera (an image model, or one driven by an encoder)
+    meshcat: Meshcat | None  # the Meshcat it plays in, if asked for
 
 
 def policy_loop(
@@ -182,9 +185,11 @@ def policy_loop(
     env: str | None = None,
     shift: Shift | None = None,
     record_frames: bool = False,
-    meshcat=None,
+    meshcat: bool = False,
 ) -> PolicyLoop:
-    """``run_dir``'s ``which`` model as a ClosedLoop; ``evaluate``'s options, the same meaning.
+    """``run_dir``'s ``which`` model as a ClosedLoop, with ``evaluate``'s options (the same
+    meaning); ``record_frames`` keeps each episode's frames, for a video. Meshcat starts once
+    every option has been checked and the model loaded.
 
     Imports torch._dynamo first: with a CUDA build of torch, importing triton after VTK has
     rendered crashes the process, and the policy's loading may import it.
@@ -247,15 +252,20 @@ def policy_loop(
             raise ValueError(f"{run_dir} is a state model ({config.model}): it sees no images")
         task = shift.scene(task)
         policy = ShiftedView(policy, shift, seed)
+    visualizer = None
+    if meshcat:
+        from pydrake.geometry import StartMeshcat
+
+        visualizer = StartMeshcat()
     loop = ClosedLoop(
         task,
         policy,
         camera=sees,
         predict_target=policy.predict_target if sees and policy.estimates_target else None,
         record_frames=record_frames,
-        meshcat=meshcat,
+        meshcat=visualizer,
     )
-    return PolicyLoop(loop, trained, config, path, step, sees)
+    return PolicyLoop(loop, trained, config, path, step, sees, visualizer)
 
 
 def evaluate(
@@ -285,15 +295,19 @@ def evaluate(
     from training.files import atomic_path
     from training.learning.algorithm import torch_threads
 
-    visualizer = None
-    if meshcat:
-        from pydrake.geometry import StartMeshcat
-
-        visualizer = StartMeshcat()
     built = policy_loop(
-        run_dir, which, seed, target_from, target_model, env, shift, video is not None, visualizer
+        run_dir,
+        which,
+        seed,
+        target_from=target_from,
+        target_model=target_model,
+        env=env,
+        shift=shift,
+        record_frames=video is not None,
+        meshcat=meshcat,
     )
     loop, config, path, step, sees = built.loop, built.config, built.model, built.step, built.sees
+    visualizer = built.meshcat
     rng = np.random.default_rng(seed)
     results = []
     with contextlib.ExitStack() as files:

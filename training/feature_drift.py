@@ -1,7 +1,7 @@
 """How far an image model's features move from one saved model of a run to the next, and what
 each model scores: does a late fall come from the policy, or from the features moving under it?
 
-    python -m training.feature_drift RUN [--models all|best,final,STEP,...] [--frames 24]
+    python -m training.feature_drift RUN [--models all|best,final,latest,STEP,...] [--frames 24]
         [--episodes 20] [--seed 0] [--out CSV]
 
 The models: the run's checkpoints, best and final models in step order (``--models`` names some
@@ -17,8 +17,9 @@ Per model:
   ``--seed`` (``training.evaluate``: the same targets for every model).
 
 Writes the table to CSV (default RUN/feature_drift.csv) after each model, and prints it. A rerun
-keeps the closed-loop scores of that file's rows made with the same model file, step, frames,
-episodes and seed (an evaluation is deterministic), and runs only the others' evaluations.
+keeps the closed-loop scores of that file's rows made with the same model file, step, episodes
+and seed (an evaluation is deterministic), and runs only the others' evaluations; until a kept
+row's model is reached, the file holds that row as it was.
 """
 
 from __future__ import annotations
@@ -35,32 +36,34 @@ from training.files import earlier_rows, made_with, write_text_atomic
 PROG = "python -m training.feature_drift"
 RINGS = 4
 SCORES = ("success_rate", "mean_return")
-SAME = ("model_file", "step", "frame_episodes", "episodes", "seed")  # what a kept score must match
+SAME = ("model_file", "step", "episodes", "seed")  # what a kept score must match
 
 
 def saved_models(run, names: list[str] | None) -> list[tuple[str, Path, int]]:
     """(name, model zip, step) of the run's checkpoints, best and final models, in step order;
-    with ``names`` (``best``, ``final`` or a checkpoint's step), those only."""
+    with ``names`` (``best``, ``final``, ``latest`` or a checkpoint's step), those only."""
     from training.learning.checkpoints import model_path, model_step
 
     if names is None:
         names = [str(step) for step, _ in run.checkpoints()]
         names += [which for which in ("best", "final") if run.model_file(which).exists()]
-    if len(set(names)) < len(names):
-        raise ValueError(f"--models names a model twice: {', '.join(names)}")
     models = []
     for name in names:
         path = model_path(run, name)
         models.append((name, path, model_step(path)))
+    paths = [path.resolve() for _, path, _ in models]
+    if len(set(paths)) < len(paths):
+        raise ValueError(f"--models names a model twice: {', '.join(names)}")
     if not models:
         raise FileNotFoundError(f"{run.path} has no saved model")
     return sorted(models, key=lambda model: (model[2], model[0]))
 
 
 def change(before: np.ndarray, after: np.ndarray) -> tuple[float, float]:
-    """(||after - before|| / ||before||, mean cosine similarity of each frame's two feature
-    vectors; a frame whose features are all 0 in either counts as 0)."""
-    relative = np.linalg.norm(after - before) / np.linalg.norm(before)
+    """(||after - before|| / ||before|| (NaN if ``before`` is all 0), mean cosine similarity of
+    each frame's two feature vectors; a frame whose features are all 0 in either counts as 0)."""
+    scale = np.linalg.norm(before)
+    relative = np.linalg.norm(after - before) / scale if scale > 0 else np.nan
     norms = np.linalg.norm(before, axis=1) * np.linalg.norm(after, axis=1)
     dots = (before * after).sum(axis=1)
     cosine = np.divide(dots, norms, out=np.zeros_like(dots), where=norms > 0)
@@ -72,7 +75,7 @@ def drift(
 ) -> pd.DataFrame:
     """The table of the module's docstring, written to ``out`` after each model."""
     import torch as th
-    import torch._dynamo
+    import torch._dynamo  # before any rendering (the frames'): see training.evaluate
 
     from diagrams import build_reach_diagram
     from diagrams.task import ring_of
@@ -105,7 +108,7 @@ def drift(
         features = features.numpy()
         row = {"model": name, "model_file": str(path), "step": step}
         row.update(frame_episodes=frame_episodes, frames=len(frames), episodes=episodes, seed=seed)
-        if DeterministicPolicy(policy).estimates_target:
+        if DeterministicPolicy(policy).estimates_target:  # its head predicts the target
             error = np.linalg.norm(estimate - truth, axis=1)
             row["encoder_error_m"] = float(error.mean())
             row["outer_ring_error_m"] = float(error[outer].mean()) if outer.any() else np.nan
@@ -123,7 +126,8 @@ def drift(
             row.update({key: summary[key] for key in SCORES})
         print(f"{name} (step {step:,}) done", flush=True)
         rows.append(row)
-        write_text_atomic(out, pd.DataFrame(rows).to_csv(index=False))
+        to_come = [kept[(later,)] for later, _, _ in models[len(rows) :] if (later,) in kept]
+        write_text_atomic(out, pd.DataFrame(rows + to_come).to_csv(index=False))
     return pd.DataFrame(rows)
 
 
@@ -154,9 +158,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     names = None if args.models == "all" else [n.strip() for n in args.models.split(",")]
     out = args.out or args.run_dir / "feature_drift.csv"
+    if out.is_dir() or not out.parent.is_dir():  # before any model: not after the first
+        print(f"error: --out {out} is a folder, or in none", file=sys.stderr)
+        return 2
     try:
         table = drift(args.run_dir, names, args.frames, args.episodes, args.seed, out)
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, OSError) as error:  # OSError: e.g. an --out it cannot write
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(table.to_markdown(index=False, floatfmt=".3f"))

@@ -7,6 +7,7 @@ memory.
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 import os
@@ -93,9 +94,23 @@ def check_plain_file(path: Path, limit: int) -> None:
 
 def read_record(path: Path, limit: int = MAX_RECORD_BYTES) -> str:
     """The text of ``path`` if it is a plain file of at most ``limit`` bytes; else a
-    ValueError that names it (a missing file is FileNotFoundError)."""
-    check_plain_file(path, limit)
-    with open(path, "rb") as f:
+    ValueError that names it (a missing file is FileNotFoundError). The file is opened without
+    following a link and without blocking, then checked: one swapped for a FIFO in between
+    cannot hang the read."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as error:
+        if error.errno == errno.ELOOP:  # a link
+            raise ValueError(
+                f"{path} is not a plain file (a link, FIFO or device): not read"
+            ) from None
+        raise
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{path} is not a plain file (a link, FIFO or device): not read")
+        if info.st_size > limit:
+            raise ValueError(f"{path} has {info.st_size:,} B, more than it may ({limit:,} B)")
         data = f.read(limit + 1)  # (it may have grown since)
     if len(data) > limit:
         raise ValueError(f"{path} has more than the {limit:,} bytes a record may")
@@ -119,19 +134,26 @@ def read_table(path: Path) -> pd.DataFrame:
     """The CSV record ``path`` (``read_record``) as a table; a ValueError if it is not CSV."""
     import pandas as pd  # here: most importers of this module (configs, run folders) need none
 
-    return pd.read_csv(io.StringIO(read_record(path)))
+    text = read_record(path)
+    try:
+        return pd.read_csv(io.StringIO(text))
+    except ValueError as error:  # pandas' ParserError and EmptyDataError are ValueErrors
+        raise ValueError(f"{path} is not a readable CSV table: {error}") from None
 
 
-def earlier_rows(path: Path, by: tuple[str, ...], columns: tuple[str, ...]) -> dict[tuple, dict]:
-    """The rows of an earlier CSV table that a rerun may keep, by their values of ``by``; none if
-    the file is missing, unreadable, or lacks one of ``by`` and ``columns``."""
+def earlier_rows(
+    path: Path, by: tuple[str, ...], columns: tuple[str, ...]
+) -> dict[tuple[str, ...], dict]:
+    """The rows of an earlier CSV table that a rerun may keep, by their values of ``by`` as text
+    (a column of numbers reads back as numbers); none if the file is missing, unreadable, or
+    lacks one of ``by`` and ``columns``."""
     try:
         table = read_table(path)
     except (OSError, ValueError):
         return {}
     if not {*by, *columns} <= set(table.columns):
         return {}
-    return {tuple(row[key] for key in by): row for row in table.to_dict("records")}
+    return {tuple(str(row[key]) for key in by): row for row in table.to_dict("records")}
 
 
 def made_with(row: dict, settings: dict) -> bool:

@@ -100,7 +100,15 @@ def read_baseline(other: Path) -> tuple[Path, pd.DataFrame]:
     missing = {"shift", "success_rate", "episodes", "seed"} - set(table.columns)
     if missing:
         raise ValueError(f"--against {path}: not a robustness table (no {', '.join(missing)})")
-    return path, table.set_index("shift")
+    if not table["shift"].is_unique:
+        raise ValueError(f"--against {path}: a shift has more than one row")
+    numbers = table[["success_rate", "episodes", "seed"]].apply(pd.to_numeric, errors="coerce")
+    if numbers.isna().any().any() or not numbers["success_rate"].between(0, 1).all():
+        raise ValueError(
+            f"--against {path}: success_rate, episodes and seed must be numbers "
+            "(a success rate from 0 to 1)"
+        )
+    return path, table.assign(**numbers).set_index("shift")
 
 
 def against(table: pd.DataFrame, path: Path, baseline: pd.DataFrame) -> pd.DataFrame:
