@@ -85,7 +85,11 @@ def write_text_atomic(path: Path, text: str) -> None:
 def check_plain_file(path: Path, limit: int) -> None:
     """Raise a ValueError naming ``path`` unless it is a plain file (not a link, FIFO or
     device) of at most ``limit`` bytes (a missing file is FileNotFoundError)."""
-    info = os.lstat(path)
+    _check_plain(path, os.lstat(path), limit)
+
+
+def _check_plain(path: Path, info: os.stat_result, limit: int) -> None:
+    """``check_plain_file``'s checks on ``path``'s ``info`` (from lstat, or fstat once open)."""
     if not stat.S_ISREG(info.st_mode):
         raise ValueError(f"{path} is not a plain file (a link, FIFO or device): not read")
     if info.st_size > limit:
@@ -100,17 +104,11 @@ def read_record(path: Path, limit: int = MAX_RECORD_BYTES) -> str:
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
     except OSError as error:
-        if error.errno == errno.ELOOP:  # a link
-            raise ValueError(
-                f"{path} is not a plain file (a link, FIFO or device): not read"
-            ) from None
+        if error.errno == errno.ELOOP:  # a link: refused as check_plain_file refuses it
+            check_plain_file(path, limit)
         raise
     with os.fdopen(fd, "rb") as f:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise ValueError(f"{path} is not a plain file (a link, FIFO or device): not read")
-        if info.st_size > limit:
-            raise ValueError(f"{path} has {info.st_size:,} B, more than it may ({limit:,} B)")
+        _check_plain(path, os.fstat(fd), limit)
         data = f.read(limit + 1)  # (it may have grown since)
     if len(data) > limit:
         raise ValueError(f"{path} has more than the {limit:,} bytes a record may")
