@@ -12,6 +12,10 @@ Observation normalisation:
     ``wrap_angles`` is set; otherwise ``(q + angle_offset) / angle_scale``;
   - joint velocity: ``qdot / velocity_scale`` (``None`` means each joint's velocity limit);
   - end-effector position (when ``end_effector_scale`` is set): ``p_WE / end_effector_scale``;
+  - the joint's Jacobian column (when ``jacobian_scale`` is set): the end effector's velocity in
+    the world frame per unit velocity of the joint, ``a_W x (p_WE - p_WJ)`` (m/rad), divided by
+    ``jacobian_scale``: what the joint does to the end effector, the same kind of number on
+    every arm (a joint's axis and place, which a shared node-level head cannot otherwise tell);
   - target: ``(x, y) / target_scale``.
 """
 
@@ -157,6 +161,7 @@ class TaskConfig:
     held_joints: tuple[str, ...] = ()  # actuated joints held at 0 by the controller
     velocity_scale: float | None = None  # None: each joint's velocity limit
     end_effector_scale: tuple[float, float, float] | None = None  # None: no end-effector features
+    jacobian_scale: float | None = None  # m/rad; None: no Jacobian-column features
     # Joint angles (rad) at the start of every episode, by joint name; others start at 0.
     initial_positions: tuple[tuple[str, float], ...] = ()
     report_threshold: float | None = None  # the evaluation return the report counts as solved
@@ -185,11 +190,12 @@ class TaskConfig:
         _finite(self)
         _positive(self, "control_period", "plant_time_step", "velocity_gain", "max_steps")
         _positive(self, "success_distance", "target_scale", "angle_scale")
-        if self.velocity_scale is not None:
-            _positive(self, "velocity_scale")
+        for name in ("velocity_scale", "jacobian_scale"):
+            if getattr(self, name) is not None:
+                _positive(self, name)
         check_within(self, "velocity_gain", "(0", "1e12]")  # (1e9 diverges: the guard's tests)
         check_within(self, "success_bonus", "[-1e6", "1e6]")
-        for name in ("target_scale", "angle_scale", "velocity_scale"):
+        for name in ("target_scale", "angle_scale", "velocity_scale", "jacobian_scale"):
             if getattr(self, name) is not None:
                 check_within(self, name, "[1e-6", "1e6]")
         steps = self.control_period / self.plant_time_step
@@ -215,8 +221,9 @@ class TaskConfig:
 
     @property
     def joint_features(self) -> int:
-        """Features per joint node: [q, qdot] or [q, qdot, ee_x, ee_y, ee_z]."""
-        return 2 if self.end_effector_scale is None else 5
+        """Features per joint node: [q, qdot], then [ee_x, ee_y, ee_z] with
+        ``end_effector_scale``, then the Jacobian column [j_x, j_y, j_z] with ``jacobian_scale``."""
+        return 2 + 3 * (self.end_effector_scale is not None) + 3 * (self.jacobian_scale is not None)
 
     def replace(self, **changes) -> TaskConfig:
         return dataclasses.replace(self, **changes)

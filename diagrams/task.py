@@ -6,7 +6,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import Frame, Joint
+from pydrake.multibody.tree import Frame, Joint, RevoluteJoint
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
 from diagrams.config import TaskConfig
@@ -71,6 +71,8 @@ class ReachTask(LeafSystem):
         self._X_BE = end_effector.GetFixedPoseInBodyFrame()
         self._target_body = int(target.body().index())
         self._X_BT = target.GetFixedPoseInBodyFrame()
+        if config.jacobian_scale is not None:
+            self._axes = _revolute_axes(controlled)
         velocity_limits = np.array([j.velocity_upper_limits()[0] for j in controlled])
         scale = config.velocity_scale
         self._velocity_scale = velocity_limits if scale is None else np.full(len(controlled), scale)
@@ -127,7 +129,36 @@ class ReachTask(LeafSystem):
         if config.end_effector_scale is not None:
             ee = self._points(context)[0] / np.asarray(config.end_effector_scale)
             features += [np.full(len(q), c) for c in ee]
+        if config.jacobian_scale is not None:
+            features += list(self._jacobian(context).T / config.jacobian_scale)
         output.SetFromVector(np.stack(features, axis=1).ravel())
+
+    def _jacobian(self, context: Context) -> np.ndarray:
+        """(n, 3): each controlled joint's column of the end effector's translational Jacobian
+        in the world frame, a_W x (p_WE - p_WJ), from the bodies' poses."""
+        poses = self._body_poses.Eval(context)
+        end_effector = self._points(context)[0]
+        columns = []
+        for body, X_CJ, axis in self._axes:
+            X_WJ = poses[body] @ X_CJ
+            columns.append(np.cross(X_WJ.rotation() @ axis, end_effector - X_WJ.translation()))
+        return np.array(columns)
 
     def _calc_target(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._points(context)[1][:2] / self._config.target_scale)
+
+
+def _revolute_axes(joints: list[Joint]) -> list[tuple[int, RigidTransform, np.ndarray]]:
+    """(child body index, the joint frame's pose in it, the axis in the joint frame) of each
+    joint; a joint that is not revolute has no such column here, and is refused."""
+    axes = []
+    for joint in joints:
+        if not isinstance(joint, RevoluteJoint):
+            raise ValueError(
+                f"jacobian_scale: joint {joint.name()!r} is a {joint.type_name()} joint; "
+                "Jacobian-column features are defined for revolute joints only"
+            )
+        child = joint.frame_on_child()
+        axes.append((int(child.body().index()), child.GetFixedPoseInBodyFrame(),
+                     np.asarray(joint.revolute_axis())))  # fmt: skip
+    return axes

@@ -9,6 +9,7 @@ import shutil
 import gymnasium as gym
 import numpy as np
 import pytest
+from pydrake.multibody.tree import JacobianWrtVariable
 
 import diagrams
 import sdf
@@ -81,6 +82,55 @@ def test_panda_kinematics_graph_and_initial_pose():
     env = diagrams.ReachEnv("panda", camera=False)
     _, info = env.reset(seed=0)  # Franka's ready pose, from the task file
     np.testing.assert_allclose(info["end_effector"], [0.30689, 0, 0.59028], atol=1e-5)
+
+
+def _jacobian_task(tmp_path, base: str, scale: float, robot_sdf: str | None = None) -> str:
+    path = tmp_path / f"{base}-jacobian.task.toml"
+    robot = f'robot_sdf = "{robot_sdf}"\n' if robot_sdf else ""
+    path.write_text(f'inherits = "{base}"\n{robot}jacobian_scale = {scale}\n')
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("task", "base", "scale"),
+    [("iiwa-jacobian", "iiwa", 1.306), ("panda-jacobian", "panda", 0.926), (None, "planar3", 0.5)],
+)
+def test_jacobian_features_are_the_end_effectors_jacobian_columns(tmp_path, task, base, scale):
+    """Each joint's last three features are Drake's translational Jacobian column of the end
+    effector for that joint (world frame) over the scale; the features before them are the
+    base task's, step for step."""
+    task = task or _jacobian_task(tmp_path, base, scale)
+    env, plain = diagrams.ReachEnv(task), diagrams.ReachEnv(base)
+    assert env.config.jacobian_scale == scale
+    assert env.observation_space["joint_state"].shape[1] == plain.config.joint_features + 3
+    obs, _ = env.reset(seed=4)
+    plain_obs, _ = plain.reset(seed=4)
+    built, plant = env.reach_diagram, env.reach_diagram.plant
+    frame = plant.GetFrameByName("end_effector", built.robot)
+    rng = np.random.default_rng(5)
+    for step in range(40):
+        if step % 10 == 9:
+            jacobian = plant.CalcJacobianTranslationalVelocity(
+                env.plant_context, JacobianWrtVariable.kV, frame, np.zeros(3),
+                plant.world_frame(), plant.world_frame(),
+            )  # fmt: skip
+            columns = np.array([jacobian[:, j.velocity_start()] for j in built.controlled_joints])
+            assert np.abs(columns).max() > 0.1
+            np.testing.assert_allclose(obs["joint_state"][:, -3:] * scale, columns, atol=1e-6)
+            np.testing.assert_array_equal(obs["joint_state"][:, :-3], plain_obs["joint_state"])
+        action = rng.uniform(-1, 1, env.action_space.shape)
+        obs, *_ = env.step(action)
+        plain_obs, *_ = plain.step(action)
+
+
+def test_jacobian_features_refuse_a_bad_scale_and_a_joint_that_is_not_revolute(tmp_path):
+    with pytest.raises(ValueError, match=r"jacobian_scale must be positive"):
+        diagrams.task_config(_jacobian_task(tmp_path, "planar", 0.0))
+    _arm_copy(tmp_path, lambda t: t.replace('2" type="revolute"', '2" type="prismatic"'))
+    task = _jacobian_task(tmp_path, "planar", 1.0, robot_sdf="arm.sdf")
+    assert 'name="joint2" type="prismatic"' in (tmp_path / "arm.sdf").read_text()
+    with pytest.raises(ValueError, match=r"joint 'joint2' is a prismatic joint"):
+        build_reach_diagram(diagrams.task_config(task), camera=False)
 
 
 @pytest.mark.slow
