@@ -47,6 +47,23 @@ def test_models_exported_without_optimisers_evaluate_as_the_originals(tmp_path, 
         assert scored.splitlines()[1:] == exported.splitlines()[1:]  # all but the model's path
 
 
+def test_an_exported_run_exported_again_keeps_its_scalars(tmp_path, capsys, tiny_run):
+    """Regression: a committed run copied back into a grid (run_transfer.sh does, for the
+    pilot) has scalars.csv and no TensorBoard events, and its export wrote an empty table
+    over the committed one."""
+    run = tiny_run(tmp_path / "grid", "trained")
+    assert main([str(tmp_path / "grid"), str(tmp_path / "first"), "--models"]) == 0
+    first = tmp_path / "first" / "trained"
+    assert len(pd.read_csv(first / "scalars.csv")) > 0
+    shutil.copytree(first, tmp_path / "again" / "trained")
+    assert not list((tmp_path / "again" / "trained").rglob("events.*"))
+    assert RunFolder(tmp_path / "again" / "trained").finished and run.finished
+    assert main([str(tmp_path / "again"), str(tmp_path / "second")]) == 0
+    assert "exported 1 runs" in capsys.readouterr().out
+    second = (tmp_path / "second" / "trained" / "scalars.csv").read_bytes()
+    assert second == (first / "scalars.csv").read_bytes()
+
+
 def test_a_symlinked_record_is_not_exported(tmp_path, capsys, tiny_run):
     """A shared run folder's eval.csv that links elsewhere would copy that file into git."""
     grid = tmp_path / "grid"

@@ -69,7 +69,14 @@ def export(run: RunFolder, out: Path, models: bool = False) -> None:
     for name in names:
         with atomic_path(out / name) as tmp:
             shutil.copyfile(run.path / name, tmp)
-    write_text_atomic(out / "scalars.csv", scalars(run).to_csv(index=False))
+    table = scalars(run)
+    own = run.path / "scalars.csv"  # an exported run, copied back: its events are not there
+    if table.empty and own.exists():
+        check_plain_file(own, MAX_EVENTS_BYTES)
+        with atomic_path(out / "scalars.csv") as tmp:
+            shutil.copyfile(own, tmp)
+    else:
+        write_text_atomic(out / "scalars.csv", table.to_csv(index=False))
     if zips:
         from training.learning.checkpoints import save_policy_only
 
