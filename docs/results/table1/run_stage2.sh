@@ -14,6 +14,8 @@
 # ones from their checkpoints (every 25k steps: at most about 7 minutes of a one-core lane lost,
 # at 60 steps/s, BENCHMARKS.md "Lanes"). LANE_CPUS sets a lane's cores (default: 1 with two
 # lanes, 2 with one).
+# The finished trials committed under docs/results/table1/runs/ are copied into OUT_DIR first,
+# so that a new machine (whose OUT_DIR has none of them) skips them too.
 # Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python [IIWA_TASK=iiwa] [LANE_CPUS=1] \
 #   run_stage2.sh OUT_DIR
 set -uo pipefail
@@ -35,6 +37,10 @@ grid() {
     --env "$1" --models "$2" \
     --seeds "$3" || echo "FAILED: $*"
 }
+mkdir -p "$out"
+for run in docs/results/table1/runs/*-cnn-gn-table1-seed* docs/results/table1/runs/*-cnn-mlp-table1-seed*; do
+  if [ -e "$run/final_model.zip" ] && [ ! -e "$out/${run##*/}" ]; then cp -r "$run" "$out/"; fi
+done
 lane() {
   grid "$1" cnn-mlp 1
   grid "$1" cnn-gn,cnn-mlp 1-4

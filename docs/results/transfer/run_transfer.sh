@@ -15,7 +15,8 @@
 #   3. `training.transfer` over them all, on iiwa and panda.
 # Run it from inside a frozen checkout (Python imports `training` from the working directory).
 # Rerunning skips finished trials and resumes interrupted ones from their checkpoints (every
-# 25k steps).
+# 25k steps). The finished trials committed under docs/results/transfer/runs/ are copied into
+# OUT_DIR first, so that a new machine (whose OUT_DIR has none of them) skips them too.
 # Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python docs/results/transfer/run_transfer.sh \
 #   OUT_DIR [planar|3d]
 set -uo pipefail
@@ -27,12 +28,19 @@ trial() {  # ENV MODEL SEED [more training.experiment flags]
     --set checkpoint_every=25000 --out "$out" --preset table1 --env "$1" --models "$2" \
     --seeds "$3-$3" "${@:4}" || echo "FAILED: $*"
 }
+done_runs() {  # 'PATTERN'...: copy the committed finished runs of these names into OUT_DIR
+  local pattern run
+  for pattern in "$@"; do
+    for run in docs/results/transfer/runs/$pattern; do  # unquoted: the pattern globs here
+      if [ -e "$run/final_model.zip" ] && [ ! -e "$out/${run##*/}" ]; then cp -r "$run" "$out/"; fi
+    done
+  done
+}
 case "$part" in planar | 3d) ;; *) echo "unknown part $part: planar or 3d" >&2; exit 2;; esac
 mkdir -p "$out"
 case "$part" in
   planar)
-    pilot=planar3-gn-any-arm-table1-seed0
-    [ -e "$out/$pilot" ] || cp -r "docs/results/transfer/runs/$pilot" "$out/"
+    done_runs 'planar*-gn-any-arm-table1-*' 'planar3-mlp-table1-*'
     for seed in 0 1 2; do trial planar,planar3 gn-any-arm "$seed"; done
     for seed in 1 2; do trial planar3 gn-any-arm "$seed"; done
     for seed in 0 1 2; do trial planar4 gn-any-arm "$seed"; done
@@ -43,6 +51,7 @@ case "$part" in
     for seed in 0 1 2; do trial planar3 mlp "$seed"; done
     arms=planar,planar3,planar4;;
   3d)
+    done_runs 'iiwa-gn-any-arm-table1-*' 'panda-gn-any-arm-table1-*'
     for seed in 0 1 2; do trial iiwa gn-any-arm "$seed"; trial panda gn-any-arm "$seed"; done
     for seed in 0 1 2; do
       trial panda gn-any-arm "$seed" --set init_from="$out/iiwa-gn-any-arm-table1-seed$seed"
