@@ -48,9 +48,9 @@ def test_models_exported_without_optimisers_evaluate_as_the_originals(tmp_path, 
 
 
 def test_an_exported_run_exported_again_keeps_its_scalars(tmp_path, capsys, tiny_run):
-    """Regression: a committed run copied back into a grid (run_transfer.sh does, for the
-    pilot) has scalars.csv and no TensorBoard events, and its export wrote an empty table
-    over the committed one."""
+    """Regression: a committed run copied back into a grid (the campaign scripts do, so that a
+    new machine skips it) has scalars.csv and no TensorBoard events, and its export wrote an
+    empty table over the committed one."""
     run = tiny_run(tmp_path / "grid", "trained")
     assert main([str(tmp_path / "grid"), str(tmp_path / "first"), "--models"]) == 0
     first = tmp_path / "first" / "trained"
