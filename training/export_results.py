@@ -25,6 +25,7 @@ import pandas as pd
 from training.files import atomic_path, check_plain_file, write_text_atomic
 from training.runs.folder import ABANDONED, CONFIG, RunFolder
 
+SCALARS = "scalars.csv"  # the TensorBoard scalars as one table
 MAX_EVENTS_BYTES = 2**28  # a run's TensorBoard file: about 100 kB at 400k steps
 
 
@@ -61,22 +62,20 @@ def export(run: RunFolder, out: Path, models: bool = False) -> None:
     anywhere) is a ValueError, before anything is written."""
     names = [CONFIG, *(n for n in (run.eval_log.name, ABANDONED) if (run.path / n).exists())]
     names += [str(p.relative_to(run.path)) for p in run.monitor_files()]
+    # A run copied back from the results has its scalars.csv and no TensorBoard events.
+    copied_back = not any(run.tensorboard.glob("events.*")) and (run.path / SCALARS).exists()
+    if copied_back:
+        names.append(SCALARS)
     zips = [p.name for p in (run.best_model, run.final_model) if models and p.exists()]
     for name in names + zips:
         if (run.path / name).is_symlink() or not (run.path / name).is_file():
             raise ValueError(f"{run.path / name} is not a plain file: not exported")
-    _check_destination(out, [*names, *zips, "scalars.csv"])
+    _check_destination(out, [*names, *zips, SCALARS])
     for name in names:
         with atomic_path(out / name) as tmp:
             shutil.copyfile(run.path / name, tmp)
-    table = scalars(run)
-    own = run.path / "scalars.csv"  # an exported run, copied back: its events are not there
-    if table.empty and own.exists():
-        check_plain_file(own, MAX_EVENTS_BYTES)
-        with atomic_path(out / "scalars.csv") as tmp:
-            shutil.copyfile(own, tmp)
-    else:
-        write_text_atomic(out / "scalars.csv", table.to_csv(index=False))
+    if not copied_back:
+        write_text_atomic(out / SCALARS, scalars(run).to_csv(index=False))
     if zips:
         from training.learning.checkpoints import save_policy_only
 
