@@ -37,10 +37,8 @@ grid() {
     --env "$1" --models "$2" \
     --seeds "$3" || echo "FAILED: $*"
 }
-mkdir -p "$out"
-for run in docs/results/table1/runs/*-cnn-gn-table1-seed* docs/results/table1/runs/*-cnn-mlp-table1-seed*; do
-  if [ -e "$run/final_model.zip" ] && [ ! -e "$out/${run##*/}" ]; then cp -r "$run" "$out/"; fi
-done
+bash docs/results/copy_finished.sh docs/results/table1/runs "$out" \
+  '*-cnn-gn-table1-seed*' '*-cnn-mlp-table1-seed*'
 lane() {
   grid "$1" cnn-mlp 1
   grid "$1" cnn-gn,cnn-mlp 1-4

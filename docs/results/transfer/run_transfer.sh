@@ -28,13 +28,8 @@ trial() {  # ENV MODEL SEED [more training.experiment flags]
     --set checkpoint_every=25000 --out "$out" --preset table1 --env "$1" --models "$2" \
     --seeds "$3-$3" "${@:4}" || echo "FAILED: $*"
 }
-done_runs() {  # 'PATTERN'...: copy the committed finished runs of these names into OUT_DIR
-  local pattern run
-  for pattern in "$@"; do
-    for run in docs/results/transfer/runs/$pattern; do  # unquoted: the pattern globs here
-      if [ -e "$run/final_model.zip" ] && [ ! -e "$out/${run##*/}" ]; then cp -r "$run" "$out/"; fi
-    done
-  done
+done_runs() {  # 'PATTERN'...: the committed finished runs of these names, into OUT_DIR
+  bash docs/results/copy_finished.sh docs/results/transfer/runs "$out" "$@"
 }
 case "$part" in planar | 3d) ;; *) echo "unknown part $part: planar or 3d" >&2; exit 2;; esac
 mkdir -p "$out"
