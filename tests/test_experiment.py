@@ -145,6 +145,19 @@ def test_which_differences_make_another_experiment():
     assert other_settings(cnn.replace(encoder=algorithm1), cnn)
 
 
+def test_a_fine_tune_is_the_same_trial_wherever_its_source_folder_lies():
+    """A committed fine-tune copied into an OUT on another machine names its source by another
+    absolute path: it is still the trial the grid asks for (it was "run with other settings")."""
+    gn = train_config("table1", env="planar4", model="gn-any-arm")
+    here = gn.replace(init_from="/work/out/planar+planar3-gn-any-arm-table1-seed0")
+    there = gn.replace(init_from="/home/someone/grid/planar+planar3-gn-any-arm-table1-seed0")
+    assert not other_settings(here, there)
+    source = "planar+planar3-gn-any-arm-table1-seed0"
+    assert here.name == there.name == f"planar4-gn-any-arm-from-{source}-table1-seed0"
+    assert other_settings(here, gn.replace(init_from="/work/out/planar3-gn-any-arm-table1-seed0"))
+    assert other_settings(here, gn)
+
+
 @pytest.mark.slow
 def test_an_abandoned_trial_is_replaced_by_its_cells_next_seed(tmp_path, capsys):
     out = tmp_path / "grid"

@@ -4,7 +4,10 @@ import pandas as pd
 import pytest
 
 from tests.helpers import trained_run
+from training.runs.folder import RunFolder
+from training.settings.config import train_config
 from training.transfer import (
+    cell_of,
     fine_tuning_verdicts,
     main,
     more_arms_verdicts,
@@ -101,3 +104,17 @@ def test_the_command_runs_each_model_on_the_arms_it_can_act_on(tmp_path, capsys)
         main([str(graph.path), "--arms", "planar4,sdf/planar4.task.toml", "--out", str(out)]) == 2
     )
     assert "--arms names a task twice: planar4, planar4" in capsys.readouterr().err
+
+
+def test_a_copied_fine_tune_finds_its_source_beside_it(tmp_path):
+    """Its config names the source where it was trained; copied with its grid to another
+    folder, the source is the sibling of that name, so every seed keeps one cell (each seed
+    was a cell of its own, named by its source's folder)."""
+    two_arms = train_config("table1", env="planar,planar3", model="gn-any-arm")
+    for seed in (0, 1):
+        source = RunFolder.create(two_arms.replace(seed=seed), tmp_path)
+        tuned = two_arms.replace(
+            env="planar4", seed=seed, init_from=f"/elsewhere/{source.path.name}"
+        )
+        run = RunFolder.create(tuned, tmp_path)
+        assert cell_of(run) == ("planar4", "gn-any-arm", "fine-tuned from planar+planar3")

@@ -55,6 +55,8 @@ def cell_of(run) -> tuple[str, str, str]:
     start = "scratch"
     if config.init_from is not None:
         source = Path(config.init_from)
+        if not source.exists():  # a grid copied elsewhere: its source beside it, as it was
+            source = run.path.parent / source.name
         try:
             start = f"fine-tuned from {RunFolder(source).config.arms}"
         except (OSError, ValueError):  # the source folder is gone: its name says what it was

@@ -36,6 +36,7 @@ from training.settings.trial import (
     AXIS,
     DEFAULT_PRESET,
     EXECUTION,
+    IDENTITY,
     SELECTION,
     TrialKey,
     defining,
@@ -277,7 +278,7 @@ class TrainConfig:
         if not self.randomise:  # a table it never drew from
             ignored += tuple(f"{t}randomise" for t in tasks)
         changes = tuple(
-            (name.removeprefix("task."), value)
+            (name.removeprefix("task."), IDENTITY.get(name, lambda v: v)(value))
             for name, value in ours.items()
             if not name.startswith(ignored) and value != theirs[name]
         )

@@ -34,9 +34,12 @@ NAMED = {
     "node_actions": lambda v: (f"{v}-node-actions", f"{v} node actions"),
     "encoder.fit_before_ppo": lambda v: ("encoder-before-ppo", "encoder before PPO") if v else
     ("encoder-after-ppo", "encoder after PPO"),
-    "init_from": lambda v: (f"from-{PurePath(v).name}", f"from {PurePath(v).name}"),
+    "init_from": lambda v: (f"from-{v}", f"from {v}"),  # the folder's name (IDENTITY)
     "randomise": lambda v: ("randomised", "randomised") if v else ("plain", "plain"),
 }  # fmt: skip
+# Settings whose identity is less than their value: a fine-tune is the same trial wherever the
+# folder it starts from lies (a committed run copied to another machine), as its slug says.
+IDENTITY = {"init_from": lambda v: PurePath(v).name}
 MAX_SLUG = 120  # longer: the settings' tokens give way to a hash of them
 
 
