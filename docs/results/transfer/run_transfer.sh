@@ -13,14 +13,16 @@
 #   1. gn-any-arm on iiwa and on panda, seeds 0-2, seed by seed;
 #   2. each seed fine-tuned on the other arm, from its best model;
 #   3. `training.transfer` over them all, on iiwa and panda.
+# PART 3d-jacobian: the same on iiwa-jacobian and panda-jacobian (the joints' Jacobian columns
+#   as features; the probe's second rule in README.md picks it), into its own OUT_DIR.
 # Run it from inside a frozen checkout (Python imports `training` from the working directory).
 # Rerunning skips finished trials and resumes interrupted ones from their checkpoints (every
 # 25k steps). The finished trials committed under docs/results/transfer/runs/ are copied into
 # OUT_DIR first, so that a new machine (whose OUT_DIR has none of them) skips them too.
 # Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python docs/results/transfer/run_transfer.sh \
-#   OUT_DIR [planar|3d]
+#   OUT_DIR [planar|3d|3d-jacobian]
 set -uo pipefail
-out=${1:?usage: run_transfer.sh OUT_DIR [planar|3d]}
+out=${1:?usage: run_transfer.sh OUT_DIR [planar|3d|3d-jacobian]}
 part=${2:-planar}
 py=${PYTHON:-.venv/bin/python}
 trial() {  # ENV MODEL SEED [more training.experiment flags]
@@ -31,7 +33,12 @@ trial() {  # ENV MODEL SEED [more training.experiment flags]
 done_runs() {  # 'PATTERN'...: the committed finished runs of these names, into OUT_DIR
   bash docs/results/copy_finished.sh docs/results/transfer/runs "$out" "$@"
 }
-case "$part" in planar | 3d) ;; *) echo "unknown part $part: planar or 3d" >&2; exit 2;; esac
+case "$part" in
+  planar) ;;
+  3d) iiwa=iiwa panda=panda;;
+  3d-jacobian) iiwa=iiwa-jacobian panda=panda-jacobian;;
+  *) echo "unknown part $part: planar, 3d or 3d-jacobian" >&2; exit 2;;
+esac
 mkdir -p "$out"
 case "$part" in
   planar)
@@ -45,14 +52,14 @@ case "$part" in
     done
     for seed in 0 1 2; do trial planar3 mlp "$seed"; done
     arms=planar,planar3,planar4;;
-  3d)
-    done_runs 'iiwa-gn-any-arm-table1-*' 'panda-gn-any-arm-table1-*'
-    for seed in 0 1 2; do trial iiwa gn-any-arm "$seed"; trial panda gn-any-arm "$seed"; done
+  3d*)
+    done_runs "$iiwa-gn-any-arm-table1-*" "$panda-gn-any-arm-table1-*"
+    for seed in 0 1 2; do trial "$iiwa" gn-any-arm "$seed"; trial "$panda" gn-any-arm "$seed"; done
     for seed in 0 1 2; do
-      trial panda gn-any-arm "$seed" --set init_from="$out/iiwa-gn-any-arm-table1-seed$seed"
-      trial iiwa gn-any-arm "$seed" --set init_from="$out/panda-gn-any-arm-table1-seed$seed"
+      trial "$panda" gn-any-arm "$seed" --set init_from="$out/$iiwa-gn-any-arm-table1-seed$seed"
+      trial "$iiwa" gn-any-arm "$seed" --set init_from="$out/$panda-gn-any-arm-table1-seed$seed"
     done
-    arms=iiwa,panda;;
+    arms=$iiwa,$panda;;
 esac
 "$py" -m training.transfer "$out"/*/ --arms "$arms" --episodes 100 --out "$out/transfer.csv" \
   || echo "FAILED: training.transfer"
