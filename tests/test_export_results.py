@@ -10,6 +10,7 @@ import pytest
 from tests.helpers import ROOT, tiny_config, trained_run
 from training.evaluate import main as evaluate_main
 from training.export_results import main
+from training.learning.checkpoints import save_policy_only
 from training.runs.folder import RunFolder
 
 
@@ -62,6 +63,23 @@ def test_an_exported_run_exported_again_keeps_its_scalars(tmp_path, capsys, tiny
     assert "exported 1 runs" in capsys.readouterr().out
     second = (tmp_path / "second" / "trained" / "scalars.csv").read_bytes()
     assert second == (first / "scalars.csv").read_bytes()
+
+
+def test_a_slim_model_keeps_its_members_times_and_is_the_same_bytes_exported_again(
+    tmp_path, tiny_run
+):
+    """Regression: every export stamped the members with the time of the export, so exporting
+    the committed runs copied back into a grid changed every committed zip's bytes."""
+    source = tiny_run(tmp_path / "grid", "trained").best_model
+    dated = tmp_path / "dated.zip"
+    with zipfile.ZipFile(source) as archive, zipfile.ZipFile(dated, "w") as copy:
+        for info in archive.infolist():
+            copy.writestr(zipfile.ZipInfo(info.filename, (2001, 2, 3, 4, 5, 6)), archive.read(info))
+    save_policy_only(dated, tmp_path / "slim.zip")
+    save_policy_only(tmp_path / "slim.zip", tmp_path / "again.zip")
+    with zipfile.ZipFile(tmp_path / "slim.zip") as slim:
+        assert {info.date_time for info in slim.infolist()} == {(2001, 2, 3, 4, 5, 6)}
+    assert (tmp_path / "again.zip").read_bytes() == (tmp_path / "slim.zip").read_bytes()
 
 
 def test_a_symlinked_record_is_not_exported(tmp_path, capsys, tiny_run):

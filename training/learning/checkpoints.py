@@ -49,9 +49,14 @@ def save_policy_only(source: Path, target: Path) -> None:
     try:
         with zipfile.ZipFile(source) as archive, atomic_path(target) as tmp:
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as slim:
-                for name in archive.namelist():
-                    if not name.endswith("optimizer.pth"):
-                        slim.writestr(name, archive.read(name))
+                for info in archive.infolist():
+                    if not info.filename.endswith("optimizer.pth"):
+                        # The member's own time, not now's: a slim zip exported again (a
+                        # committed run copied back) keeps its bytes.
+                        member = zipfile.ZipInfo(info.filename, info.date_time)
+                        member.compress_type = zipfile.ZIP_DEFLATED
+                        member.external_attr = 0o600 << 16  # as writestr gives a name
+                        slim.writestr(member, archive.read(info))
     except (zipfile.BadZipFile, OSError) as error:
         raise ValueError(f"corrupt model file {source}: {error}") from error
 
