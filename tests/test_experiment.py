@@ -66,6 +66,11 @@ def test_the_transfer_grid_trains_one_policy_on_two_arms_beside_the_single_arm_c
     ]
     assert [t.name for t in configs[0].tasks] == ["planar", "planar3"]
     assert len(configs) == 9
+    jacobian = trials(GRIDS["transfer-3d-jacobian"], seeds=1, steps=1000)
+    assert [c.name for c in jacobian] == [
+        "iiwa-jacobian-gn-any-arm-table1-seed0",
+        "panda-jacobian-gn-any-arm-table1-seed0",
+    ]
 
 
 @pytest.mark.slow

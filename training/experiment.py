@@ -88,6 +88,8 @@ GRIDS: dict[str, list[dict]] = {
     ],
     "transfer-planar4": _cells(("gn-any-arm",), ("planar4",)),
     "transfer-3d": _cells(("gn-any-arm",), ("iiwa", "panda")),
+    # The same with each joint's Jacobian column as features (its probe's rule picked it).
+    "transfer-3d-jacobian": _cells(("gn-any-arm",), ("iiwa-jacobian", "panda-jacobian")),
     # Not the paper's: domain randomisation of the training scene (docs/results/robustness/).
     "randomisation": [
         *_cells(("cnn-gn",), ("planar",)),
