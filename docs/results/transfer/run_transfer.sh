@@ -42,7 +42,7 @@ esac
 mkdir -p "$out"
 case "$part" in
   planar)
-    done_runs 'planar*-gn-any-arm-table1-*' 'planar3-mlp-table1-*'
+    done_runs 'planar*-gn-any-arm-*' 'planar3-mlp-table1-*'  # fine-tunes too
     for seed in 0 1 2; do trial planar,planar3 gn-any-arm "$seed"; done
     for seed in 1 2; do trial planar3 gn-any-arm "$seed"; done
     for seed in 0 1 2; do trial planar4 gn-any-arm "$seed"; done
@@ -53,7 +53,7 @@ case "$part" in
     for seed in 0 1 2; do trial planar3 mlp "$seed"; done
     arms=planar,planar3,planar4;;
   3d*)
-    done_runs "$iiwa-gn-any-arm-table1-*" "$panda-gn-any-arm-table1-*"
+    done_runs "$iiwa-gn-any-arm-*" "$panda-gn-any-arm-*"  # fine-tunes too
     for seed in 0 1 2; do trial "$iiwa" gn-any-arm "$seed"; trial "$panda" gn-any-arm "$seed"; done
     for seed in 0 1 2; do
       trial "$panda" gn-any-arm "$seed" --set init_from="$out/$iiwa-gn-any-arm-table1-seed$seed"
