@@ -138,11 +138,12 @@ class ReachTask(LeafSystem):
         in the world frame, a_W x (p_WE - p_WJ), from the bodies' poses."""
         poses = self._body_poses.Eval(context)
         end_effector = self._points(context)[0]
-        columns = []
+        axes, arms = [], []
         for body, X_CJ, axis in self._axes:
             X_WJ = poses[body] @ X_CJ
-            columns.append(np.cross(X_WJ.rotation() @ axis, end_effector - X_WJ.translation()))
-        return np.array(columns)
+            axes.append(X_WJ.rotation() @ axis)
+            arms.append(end_effector - X_WJ.translation())
+        return np.cross(axes, arms)  # one call: np.cross costs 0.2 ms a call, whatever its size
 
     def _calc_target(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(self._points(context)[1][:2] / self._config.target_scale)
