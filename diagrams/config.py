@@ -22,6 +22,7 @@ Observation normalisation:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import types
@@ -354,9 +355,16 @@ def replace_settings(config: Any, settings: dict[str, Any]) -> Any:
     return dataclasses.replace(config, **changes)
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints``, once a class: it costs 0.3 ms a call, and an episode's
+    randomised camera makes a config."""
+    return typing.get_type_hints(cls)
+
+
 def check_fields(config: Any) -> None:
     """Raise a ValueError naming the field whose value is not of its declared scalar type."""
-    hints = typing.get_type_hints(type(config))
+    hints = _type_hints(type(config))
     for field in dataclasses.fields(config):
         value = getattr(config, field.name)
         if not _matches(hints[field.name], value):

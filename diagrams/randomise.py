@@ -10,7 +10,8 @@ What changes, and how Drake lets it change without building the diagram again. E
     place: drake#19123), while no renderer is there, so that the new one registers each once;
   - the target's size: ``SceneGraph.ChangeShape`` in the context.
 Every episode:
-  - the distractors' places: their joints' positions (state, as the target's);
+  - the distractors' places: each block's weld to the world moved (its frame's pose is a
+    parameter: the blocks add no degrees of freedom to the plant, and no cost to its steps);
   - the camera's pose: ``RgbdSensor.SetX_PB`` in the context;
   - pixel noise and blur: the greyscale converter's parameters.
 The targets are not drawn here: a seed draws the same targets with randomisation on or off.
@@ -36,6 +37,8 @@ from pydrake.geometry import (
     Shape,
     Sphere,
 )
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.tree import FixedOffsetFrame
 from pydrake.systems.framework import Context
 from pydrake.systems.sensors import ImageIo
 
@@ -196,11 +199,11 @@ class SceneRandomiser:
         self._links = visuals(reach.robot)
         self._target = visuals(reach.target)
         self._floor = named("floor")
-        self._blocks = []  # each block's (x, y, yaw) joints
+        self._blocks: list[FixedOffsetFrame] = []  # each block's weld to the world, its frame
         if plant.HasModelInstanceNamed("distractors"):
             blocks = plant.GetModelInstanceByName("distractors")
             self._blocks = [
-                [plant.GetJointByName(f"block{i}_{axis}", blocks) for axis in ("x", "y", "yaw")]
+                plant.GetJointByName(f"block{i}_place", blocks).frame_on_parent()
                 for i in range(len(named("distractors")))
             ]
         if config.distractors[1] > len(self._blocks):
@@ -310,11 +313,10 @@ class SceneRandomiser:
         self._scene_graph.AssignRole(context, self._source, geometry, properties)
 
     def _place_blocks(self, plant_context: Context, blocks: np.ndarray) -> None:
-        for i, (x, y, yaw) in enumerate(self._blocks):
-            place = blocks[i] if i < len(blocks) else (AWAY + i, 0.0, 0.0)
-            x.set_translation(plant_context, place[0])
-            y.set_translation(plant_context, place[1])
-            yaw.set_angle(plant_context, np.radians(place[2]))
+        for i, frame in enumerate(self._blocks):
+            x, y, yaw = blocks[i] if i < len(blocks) else (AWAY + i, 0.0, 0.0)
+            turn = RotationMatrix.MakeZRotation(np.radians(yaw))
+            frame.SetPoseInParentFrame(plant_context, RigidTransform(turn, [x, y, 0.0]))
 
     def state(self) -> dict:
         """The streams' states and the episode count (for a checkpoint)."""

@@ -79,6 +79,33 @@ def test_each_episode_looks_different_and_reconfigures_on_schedule(randomised):
     assert len(shifts) == len(looks)
 
 
+@pytest.mark.parametrize("task", ["planar", "iiwa"])
+def test_the_blocks_add_no_degrees_of_freedom_and_lie_where_drawn(randomised, task):
+    env = randomised[task]
+    plant = env.reach_diagram.plant
+    plain = diagrams.ReachEnv(task, camera=True)
+    assert plant.num_positions() == plain.reach_diagram.plant.num_positions()
+    plain.close()
+    blocks = plant.GetModelInstanceByName("distractors")
+    env.reset(seed=3)
+    placed = []
+    for _ in range(6):
+        env.reset()
+        context = env.plant_context
+        for i in range(3):
+            pose = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(f"block{i}", blocks))
+            if i < len(env.look.distractors):
+                x, y, yaw = env.look.distractors[i]
+                np.testing.assert_allclose(pose.translation()[:2], [x, y], atol=1e-12)
+                np.testing.assert_allclose(
+                    pose.rotation().ToRollPitchYaw().yaw_angle() % np.pi, np.radians(yaw) % np.pi
+                )
+                placed.append(i)
+            else:  # out of every camera's view
+                assert pose.translation()[0] >= 100.0
+    assert placed  # some episode put a block in view
+
+
 def _streams(seed: int) -> dict:
     children = np.random.SeedSequence(seed).spawn(len(STREAMS))
     return {n: np.random.default_rng(c) for n, c in zip(STREAMS, children, strict=True)}
