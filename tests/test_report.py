@@ -204,7 +204,7 @@ def test_a_run_without_a_scripted_reach_is_still_reported(tmp_path, capsys):
 def test_other_runs_and_dotted_task_names_get_their_own_figures(tmp_path):
     _write_run(tmp_path, "gn", 0, SEED0)
     _write_run(tmp_path, "gn", 0, SEED1, input_models=False)  # no figure of its own: "other"
-    runs = [dataclasses.replace(r, env="ur5.v2") for r in find_runs(tmp_path)]
+    runs = [dataclasses.replace(r, task=r.task.replace(name="ur5.v2")) for r in find_runs(tmp_path)]
     assert [p.name for p in plot_curves(runs, tmp_path)] == [
         "curves_ur5.v2.png", "curves_ur5.v2.svg",
         "curves_ur5.v2_other.png", "curves_ur5.v2_other.svg",

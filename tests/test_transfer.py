@@ -4,10 +4,12 @@ import pandas as pd
 import pytest
 
 from tests.helpers import trained_run
+from training.results.curves import mean_curve, plot_arm_curves
 from training.runs.folder import RunFolder
 from training.settings.config import train_config
 from training.transfer import (
     cell_of,
+    cell_runs,
     fine_tuning_verdicts,
     main,
     more_arms_verdicts,
@@ -93,6 +95,12 @@ def test_the_command_runs_each_model_on_the_arms_it_can_act_on(tmp_path, capsys)
     assert (table["success_rate"] <= table["wilson_high"]).all()
     text = out.with_suffix(".md").read_text()
     assert "| planar3 " in text and "## More arms against one\n\nnone" in text
+    # Curves on the arm the runs trained on, none on the arm neither did.
+    assert sorted(p.name for p in tmp_path.glob("transfer_curves_*")) == [
+        f"transfer_curves_planar3_{what}.{suffix}"
+        for what in ("return", "success")
+        for suffix in ("png", "svg")
+    ]
     assert "inconclusive (1 seed)" in text  # the graph model on planar4
     capsys.readouterr()
     assert main([*args, "--out", str(out)]) == 0  # a rerun keeps what it made
@@ -118,3 +126,52 @@ def test_a_copied_fine_tune_finds_its_source_beside_it(tmp_path):
         )
         run = RunFolder.create(tuned, tmp_path)
         assert cell_of(run) == ("planar4", "gn-any-arm", "fine-tuned from planar+planar3")
+
+
+def _evaluated(config, root, success: dict[str, list[float]]) -> RunFolder:
+    """A run folder of ``config`` whose eval.csv has, at steps 0, 50k, 100k, these success
+    rates on each arm (several arms: their own columns, as training writes them)."""
+    run = RunFolder.create(config, root)
+    rows = pd.DataFrame({"step": [0, 50_000, 100_000], "std_return": 0.0, "mean_length": 100.0})
+    for arm, rates in success.items():
+        prefix = f"{arm}/" if len(success) > 1 else ""
+        rows[f"{prefix}success_rate"] = rates
+        rows[f"{prefix}mean_return"] = [100 * r for r in rates]
+        rows[f"{prefix}std_return"] = 0.0
+    if len(success) > 1:  # the mean over the arms, as training writes it
+        rows["success_rate"] = rows[[f"{a}/success_rate" for a in success]].mean(axis=1)
+        rows["mean_return"] = 100 * rows["success_rate"]
+    rows.to_csv(run.path / "eval.csv", index=False)
+    return run
+
+
+def test_curves_show_each_cell_on_each_arm_it_trained_on(tmp_path):
+    one = train_config("table1", env="planar3", model="gn-any-arm", steps=100_000)
+    two = one.replace(env="planar,planar3")
+    runs = [
+        _evaluated(one.replace(seed=0), tmp_path, {"planar3": [0.0, 0.4, 0.8]}),
+        _evaluated(one.replace(seed=1), tmp_path, {"planar3": [0.0, 0.6, 1.0]}),
+        source := _evaluated(two, tmp_path, {"planar": [0.1, 0.5, 0.9], "planar3": [0, 0.2, 0.6]}),
+        _evaluated(
+            one.replace(env="planar4", init_from=str(source.path)), tmp_path,
+            {"planar4": [0.5, 0.7, 0.9]},
+        ),
+    ]  # fmt: skip
+    curves = cell_runs([run.path for run in runs])
+    assert [(r.env, r.label) for r in curves] == [
+        ("planar3", "gn-any-arm on planar3"), ("planar3", "gn-any-arm on planar3"),
+        ("planar", "gn-any-arm on planar+planar3"), ("planar3", "gn-any-arm on planar+planar3"),
+        ("planar4", "gn-any-arm on planar4, fine-tuned from planar+planar3"),
+    ]  # fmt: skip
+    alone = mean_curve(curves[:2], "success_rate")
+    assert alone["mean"].tolist() == pytest.approx([0.0, 0.5, 0.9])
+    assert alone["std"].tolist() == pytest.approx([0.0, 0.1 * 2**0.5, 0.1 * 2**0.5])
+    both = mean_curve([curves[3]], "success_rate")  # the two-arm run's own planar3 column
+    assert both["mean"].tolist() == pytest.approx([0.0, 0.2, 0.6])
+    written = [p.name for p in plot_arm_curves(curves, tmp_path / "t_curves")]
+    assert written == [
+        f"t_curves_{arm}_{what}.{suffix}"
+        for arm in ("planar3", "planar", "planar4")
+        for what in ("return", "success")
+        for suffix in ("png", "svg")
+    ]

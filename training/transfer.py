@@ -5,9 +5,11 @@ docs/results/transfer/README.md applied to the results.
         [--episodes 100] [--model best] [--seed 0]
 
 Writes TABLE.csv (a row per run and arm: the success rate with its 95 % Wilson interval, the
-return and the episode length; a model sized by the joint count runs on its own arm only) and
-TABLE.md (the verdicts). TABLE.csv is rewritten after each evaluation; a rerun keeps its rows
-made with the same model file, step, episodes and seed.
+return and the episode length; a model sized by the joint count runs on its own arm only),
+TABLE.md (the verdicts) and, for each arm the runs trained on, their training evaluations there
+against steps per cell (TABLE_curves_ARM_return and _success, .png and .svg). TABLE.csv is
+rewritten after each evaluation; a rerun keeps its rows made with the same model file, step,
+episodes and seed.
 
 The rules, per cell (the runs of one model trained on the same arms, from scratch or from the
 same source), over its seeds, with 95 % t-intervals (ddof = 1), at least three seeds a verdict:
@@ -25,6 +27,7 @@ same source), over its seeds, with 95 % t-intervals (ddof = 1), at least three s
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -33,6 +36,8 @@ import pandas as pd
 from scipy import stats
 
 from training.files import earlier_rows, made_with, write_text_atomic
+from training.results.curves import plot_arm_curves
+from training.results.runs import Run, read_run
 from training.results.stats import (
     ALPHA,
     MIN_SEEDS,
@@ -41,6 +46,7 @@ from training.results.stats import (
     t_interval,
     wilson_interval,
 )
+from training.runs.folder import RunFolder
 
 PROG = "python -m training.transfer"
 MOVES = 0.10  # the success of an arm that hardly moves: an untrained policy scores less
@@ -49,8 +55,6 @@ SAME = ("model_file", "model_step", "episodes", "eval_seed")  # what a kept row 
 
 def cell_of(run) -> tuple[str, str, str]:
     """(trained on, model, start): the runs of one cell differ by their seed only."""
-    from training.runs.folder import RunFolder
-
     config = run.config
     start = "scratch"
     if config.init_from is not None:
@@ -70,7 +74,6 @@ def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, se
     from models import variant
     from training.evaluate import evaluate
     from training.learning.checkpoints import model_path, model_step
-    from training.runs.folder import RunFolder
 
     names = {arm: task_config(arm).name for arm in arms}  # a task file's path: its task's name
     if len(set(names.values())) < len(arms):
@@ -197,8 +200,6 @@ def more_arms_verdicts(table: pd.DataFrame) -> pd.DataFrame:
 def steps_to_reach(runs: list[Path]) -> pd.DataFrame:
     """Each one-arm run's cell, seed, budget and steps to its task's report threshold (the
     first evaluation at or above it in its eval.csv; NaN if none is)."""
-    from training.runs.folder import RunFolder
-
     reach = []
     for path in runs:
         run = RunFolder(path)
@@ -239,6 +240,17 @@ def fine_tuning_verdicts(table: pd.DataFrame) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(rows)
+
+
+def cell_runs(runs: list[Path]) -> list[Run]:
+    """Each run's training evaluations on each arm it trained on, labelled by its cell."""
+    labelled = []
+    for path in runs:
+        folder = RunFolder(path)
+        trained_on, model, start = cell_of(folder)
+        label = f"{model} on {trained_on}" + ("" if start == "scratch" else f", {start}")
+        labelled += [dataclasses.replace(run, label=label) for run in read_run(folder)]
+    return labelled
 
 
 def markdown(table: pd.DataFrame, runs: list[Path]) -> str:
@@ -299,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         for path in args.runs:
             if not path.is_dir():
                 raise FileNotFoundError(f"run folder {path} does not exist")
+        curves = cell_runs(args.runs)
         table = evaluations(args.runs, arms, args.episodes, args.model, args.seed, args.out)
         if table.empty:
             raise ValueError(f"none of the runs can act on any of {', '.join(arms)}")
@@ -307,8 +320,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     write_text_atomic(args.out.with_suffix(".md"), text)
+    figures = plot_arm_curves(curves, args.out.parent / f"{args.out.stem}_curves")
     print(text)
-    print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
+    print(f"wrote {args.out}, {args.out.with_suffix('.md')} and {len(figures)} figures")
     return 0
 
 

@@ -18,11 +18,11 @@ from training.files import atomic_path
 from training.results.runs import MODEL_ORDER, Run, ordered_labels
 
 
-def mean_curve(group: list[Run]) -> pd.DataFrame:
-    """Mean and std over seeds (ddof = 1; 0 for one seed) at the evaluation steps all runs
-    share."""
+def mean_curve(group: list[Run], column: str = "mean_return") -> pd.DataFrame:
+    """Mean and std over seeds (ddof = 1; 0 for one seed) of an eval.csv ``column`` at the
+    evaluation steps all runs share."""
     steps = sorted(set.intersection(*(set(r.curve["step"]) for r in group)))
-    values = np.array([r.curve.set_index("step").loc[steps, "mean_return"] for r in group])
+    values = np.array([r.curve.set_index("step").loc[steps, column] for r in group])
     spread = values.std(0, ddof=1) if len(group) > 1 else np.zeros(len(steps))
     return pd.DataFrame({"step": steps, "mean": values.mean(0), "std": spread})
 
@@ -39,10 +39,25 @@ ABLATION_FIGURES = {
 }
 
 
-def _figure(runs: list[Run], labels: list[str], black: str, title: str, path: Path) -> list[Path]:
+YLABELS = {"mean_return": "mean evaluation return", "success_rate": "evaluation success rate"}
+
+
+def _figure(
+    runs: list[Run],
+    labels: list[str],
+    black: str | None,
+    title: str,
+    path: Path,
+    column: str = "mean_return",
+    threshold: float | None = None,
+) -> list[Path]:
+    """``path``.png and .svg: ``column`` against steps, mean and a std band per label (``black``
+    drawn in black), with ``threshold`` as a dashed line."""
     figure, axes = plt.subplots(figsize=(6.4, 4.2))
+    if threshold is not None:
+        axes.axhline(threshold, color="grey", linestyle="--", linewidth=1, label="threshold")
     for label in labels:
-        curve = mean_curve([r for r in runs if r.label == label])
+        curve = mean_curve([r for r in runs if r.label == label], column)
         style = {"color": "black", "linewidth": 2.0} if label == black else {}
         marker = "o" if len(curve) == 1 else None  # a single evaluation is a point
         (line,) = axes.plot(curve["step"], curve["mean"], label=label, marker=marker, **style)
@@ -54,7 +69,7 @@ def _figure(runs: list[Run], labels: list[str], black: str, title: str, path: Pa
             alpha=0.2,
         )
     axes.set_xlabel("environment steps")
-    axes.set_ylabel("mean evaluation return")
+    axes.set_ylabel(YLABELS[column])
     axes.set_title(title)
     axes.grid(alpha=0.3)
     axes.legend(fontsize=8)
@@ -94,4 +109,21 @@ def plot_curves(runs: list[Run], out: Path) -> list[Path]:
         if other:
             title = f"{env}, other runs: mean +- std over seeds"
             written += _figure(here, other, "cnn-gn", title, out / f"curves_{safe}_other")
+    return written
+
+
+def plot_arm_curves(runs: list[Run], stem: Path) -> list[Path]:
+    """For each arm the runs trained on, ``STEM_ARM_return`` (with the task's report threshold)
+    and ``STEM_ARM_success``: their evaluations on that arm against steps, mean and a std band
+    per label, in the order the labels first come."""
+    written = []
+    for env in dict.fromkeys(r.env for r in runs):
+        here = [r for r in runs if r.env == env]
+        labels = list(dict.fromkeys(r.label for r in here))
+        safe = re.sub(r"[^\w.-]", "_", env)  # the task's name comes from a run's config.json
+        title = f"{env}: training evaluations, mean +- std over seeds"
+        path = stem.parent / f"{stem.name}_{safe}"
+        threshold = here[0].threshold
+        written += _figure(here, labels, None, title, Path(f"{path}_return"), threshold=threshold)
+        written += _figure(here, labels, None, title, Path(f"{path}_success"), "success_rate")
     return written

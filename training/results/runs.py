@@ -23,15 +23,28 @@ MODEL_ORDER = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")
 @dataclass(frozen=True)
 class Run:
     path: Path
-    env: str
+    task: TaskConfig  # the arm these evaluations ran on
     label: str
     seed: int
     budget: int  # the run's steps setting
-    threshold: float | None  # the task's report threshold
     curve: pd.DataFrame  # eval.csv's columns: step, mean_return, std_return, success_rate...
     trained: int  # steps trained: the newest checkpoint's, or the last evaluation's
-    reference: float  # the scripted reach's mean return on the run's task (its scale)
     eval_episodes: int = 20  # episodes an evaluation
+
+    @property
+    def env(self) -> str:
+        return self.task.name
+
+    @property
+    def threshold(self) -> float | None:
+        """The task's report threshold."""
+        return self.task.report_threshold
+
+    @property
+    def reference(self) -> float:
+        """The scripted reach's mean return on the run's task (its scale; NaN where it cannot
+        run); computed on first use, once a task."""
+        return _reference(self.task, self.path)
 
     @property
     def finished(self) -> bool:
@@ -52,35 +65,30 @@ def find_runs(root: Path) -> list[Run]:
             folder = RunFolder(config_path.parent)
             if folder.abandoned is not None:
                 continue
-            rows = folder.eval_rows()
+            arm_runs = read_run(folder)
         except (ValueError, FileNotFoundError) as error:
             print(f"skipped {config_path.parent}: {error}", file=sys.stderr)
             continue
-        if not rows:
-            print(f"skipped {config_path.parent}: no evaluations yet", file=sys.stderr)
-            continue
-        config = folder.config
-        curve = pd.DataFrame(rows).drop_duplicates("step").sort_values("step")
-        trained = max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])])
-        for task, label, task_curve in _arm_curves(config, curve):
-            cells.append(config.key.cell)
-            runs.append(
-                Run(
-                    folder.path,
-                    task.name,
-                    label,
-                    config.seed,
-                    config.steps,
-                    task.report_threshold,
-                    task_curve,
-                    trained,
-                    _reference(task, folder.path),
-                    config.eval_episodes,
-                )
-            )
+        runs += arm_runs
+        cells += [folder.config.key.cell] * len(arm_runs)
     if not runs:
         raise FileNotFoundError(f"no run folders with evaluations under {root}")
     return _distinct_labels(runs, cells)
+
+
+def read_run(folder: RunFolder) -> list[Run]:
+    """A run folder's ``Run`` on each arm it trained on (one, unless it trained on several)."""
+    rows = folder.eval_rows()
+    if not rows:
+        raise ValueError("no evaluations yet")
+    config = folder.config
+    curve = pd.DataFrame(rows).drop_duplicates("step").sort_values("step")
+    trained = max([int(curve["step"].max()), *(step for step, _ in folder.checkpoints()[:1])])
+    episodes = config.eval_episodes
+    return [
+        Run(folder.path, task, label, config.seed, config.steps, task_curve, trained, episodes)
+        for task, label, task_curve in _arm_curves(config, curve)
+    ]
 
 
 def _arm_curves(config: TrainConfig, curve: pd.DataFrame):
