@@ -274,3 +274,39 @@ def test_a_short_budget_is_scored_on_what_was_trained_and_marked(tmp_path):
         _write_run(tmp_path, "cnn-gn", seed, rows, steps=2_048)
     verdicts = findings(find_runs(tmp_path), 100_000).set_index("claim").verdict
     assert verdicts["2D: CNN-GN matches GN"].endswith("(budget 2,048, not the paper's 1M)")
+
+
+def test_the_iiwa_image_cells_come_from_the_authors_scene_unless_told(tmp_path):
+    """Stage 2's scene rule moved the iiwa's image cells to ``iiwa-authors-scene``: the paper's
+    iiwa CNN-GN is scored on those runs, not on the tiled scene's pilot (nor averaged with it)."""
+    steps = range(0, 300_001, 100_000)
+    for seed, value in enumerate((-90.0, -94.0, -98.0)):
+        rows = [(s, value, 0.85) for s in steps]
+        _write_run(tmp_path, "cnn-gn", seed, rows, "iiwa-authors-scene")
+    _write_run(tmp_path, "cnn-gn", 0, [(s, -190.0, 0.66) for s in steps], "iiwa")
+    runs = find_runs(tmp_path)
+    short = " (budget 300,000, not the paper's 1M)"
+    ours = findings(runs, 100_000).set_index("claim")
+    cell = ours.loc["Table 1 iiwa cnn-gn: -94 (on iiwa-authors-scene)"]
+    assert cell.ours == "-94.0 (3 seeds)" and cell.verdict == "reproduced" + short
+    success = "3D: CNN-GN reaches the target in ~85 % of episodes (on iiwa-authors-scene)"
+    assert ours.loc[success, "verdict"] == "reproduced" + short
+    tiled = findings(runs, 100_000, scenes={}).set_index("claim")
+    assert tiled.loc["Table 1 iiwa cnn-gn: -94", "ours"] == "-190.0 (1 seed)"
+    summary = pd.DataFrame(
+        [("iiwa-authors-scene", "cnn-gn", -94.0), ("iiwa", "cnn-gn", -190.0)],
+        columns=["task", "model", "return_mean"],
+    ).assign(return_within_std=1.0, finished=3, seeds=3, budget=1_000_000)
+    iiwa = paper_comparison(summary).splitlines()[2]
+    assert iiwa.startswith("| iiwa | **-94 +- 1.0**, 3 seeds (paper -94")
+    assert "iiwa's image cells: our runs on `iiwa-authors-scene`." in paper_comparison(summary)
+    assert "**-190 +- 1.0**" in paper_comparison(summary, scenes={})
+
+
+def test_the_same_runs_draw_the_same_figure_files(tmp_path):
+    """An SVG held the time it was drawn and random element ids: every report rewrote them."""
+    _write_run(tmp_path / "runs", "gn", 0, SEED0)
+    runs = find_runs(tmp_path / "runs")
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    first, second = plot_curves(runs, tmp_path / "a"), plot_curves(runs, tmp_path / "b")
+    assert [p.read_bytes() for p in first] == [p.read_bytes() for p in second]

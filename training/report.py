@@ -1,6 +1,7 @@
 """The paper's Table 1, learning curves and sample efficiency, from our own run folders.
 
     python -m training.report RUN_DIR [--out DIR] [--window 100000] [--threshold 200] [--iqm]
+        [--images-on iiwa=iiwa-authors-scene]
 
 RUN_DIR holds run folders (any depth) with config.json and eval.csv. Runs are grouped by task
 and model (ablations and presets other than ``table1`` in the label) and aggregated over seeds.
@@ -13,7 +14,9 @@ paper's "+-" (the caption: the standard deviation within each run over that wind
 across runs), the standard deviation over seeds (ddof = 1), and the 95 % t-interval of the mean
 over seeds. A cell is reproduced when the paper's mean lies inside that interval, over at least
 3 seeds (``against_paper``; docs/table1.md). A run that has not reached its budget is reported
-over its own last window and marked.
+over its own last window and marked. The paper's iiwa image cells are our runs on
+``iiwa-authors-scene`` (stage 2's scene rule, docs/table1.md); ``--images-on iiwa=iiwa`` takes
+those on the tiled scene instead.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 import pandas as pd
 
 from training.files import write_text_atomic
+from training.results import paper
 from training.results.curves import plot_curves
 from training.results.findings import findings
 from training.results.runs import abandoned_runs, find_runs
@@ -37,7 +41,14 @@ from training.results.tables import (
 )
 
 
-def report(root: Path, out: Path, window: int, threshold: float | None, iqm: bool) -> pd.DataFrame:
+def report(
+    root: Path,
+    out: Path,
+    window: int,
+    threshold: float | None,
+    iqm: bool,
+    scenes: dict[str, str] = paper.IMAGE_SCENES,
+) -> pd.DataFrame:
     runs = find_runs(root)
     out.mkdir(parents=True, exist_ok=True)
     summary = table(runs, window, threshold)
@@ -48,10 +59,10 @@ def report(root: Path, out: Path, window: int, threshold: float | None, iqm: boo
         out / "table1.md",
         markdown(summary, window)
         + "\nBeside the paper:\n\n"
-        + paper_comparison(summary)
+        + paper_comparison(summary, scenes)
         + abandoned_markdown(abandoned),
     )
-    verdicts = findings(runs, window)
+    verdicts = findings(runs, window, scenes)
     write_text_atomic(out / "findings.csv", verdicts.to_csv(index=False))
     write_text_atomic(out / "findings.md", verdicts.to_markdown(index=False) + "\n")
     plot_curves(runs, out)
@@ -78,13 +89,28 @@ def main(argv: list[str] | None = None) -> int:
         help="return for sample efficiency (default: the task's)%(default).0s",
     )
     parser.add_argument("--iqm", action="store_true", help="rliable IQM with bootstrap CIs")
+    parser.add_argument(
+        "--images-on",
+        action="append",
+        default=[],
+        metavar="TASK=OURS",
+        help="our task whose runs stand for a paper task's image cells (default: "
+        + ", ".join(f"{k}={v}" for k, v in paper.IMAGE_SCENES.items())
+        + ")%(default).0s",
+    )
     args = parser.parse_args(argv)
+    scenes = dict(paper.IMAGE_SCENES)
+    for pair in args.images_on:
+        task, _, ours = pair.partition("=")
+        if task not in {t for t, _ in paper.TABLE1} or not ours:
+            parser.error(f"--images-on {pair}: give PAPER_TASK=OUR_TASK, PAPER_TASK planar or iiwa")
+        scenes[task] = ours
     args.out = args.out or args.run_dir
     if not args.run_dir.is_dir():
         print(f"error: {args.run_dir} does not exist", file=sys.stderr)
         return 2
     try:
-        summary = report(args.run_dir, args.out, args.window, args.threshold, args.iqm)
+        summary = report(args.run_dir, args.out, args.window, args.threshold, args.iqm, scenes)
     except (FileNotFoundError, ValueError, RuntimeError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -77,8 +77,9 @@ def _figure(
     written = []
     for suffix in ("png", "svg"):
         file = path.parent / f"{path.name}.{suffix}"  # not with_suffix: a task name may hold a dot
-        with atomic_path(file) as tmp:
-            figure.savefig(tmp, dpi=150, format=suffix)
+        # No date, and element ids from a fixed salt: the same runs make the same file.
+        with atomic_path(file) as tmp, matplotlib.rc_context({"svg.hashsalt": "graphreach"}):
+            figure.savefig(tmp, dpi=150, format=suffix, metadata={"Date": None})
         written.append(file)
     plt.close(figure)
     return written

@@ -45,9 +45,10 @@ def _early(runs: list[Run], env: str, label: str, up_to: int) -> np.ndarray:
     )
 
 
-def _mark(runs: list[Run], task: str, *labels: str) -> str:
-    """``budget_mark`` of the shortest budget among those cells' runs (none: no mark)."""
-    budgets = [r.budget for r in runs if r.env == task and r.label in labels]
+def _mark(runs: list[Run], *cells: tuple[str, str]) -> str:
+    """``budget_mark`` of the shortest budget among the runs of those (task, label) cells (none:
+    no mark)."""
+    budgets = [r.budget for r in runs if (r.env, r.label) in cells]
     return budget_mark(min(budgets, default=paper.BUDGET))
 
 
@@ -65,11 +66,22 @@ def _compare(a: np.ndarray, b: np.ndarray, claim: str) -> tuple[str, str]:
     return test, "reproduced" if p < ALPHA else "not reproduced"
 
 
-def findings(runs: list[Run], window: int) -> pd.DataFrame:
+def findings(
+    runs: list[Run], window: int, scenes: dict[str, str] = paper.IMAGE_SCENES
+) -> pd.DataFrame:
     """Each claim of the paper's Section IV (and its Table 1 cells) with our numbers and a
     verdict: reproduced, not reproduced (a band's test on one seed adds "(1 seed)"; a Table 1
-    cell's says whether ours is higher or lower), inconclusive or pending."""
+    cell's says whether ours is higher or lower), inconclusive or pending. A paper task's image
+    cells are our runs on ``scenes``' task for it (``paper.cell_task``), named in the claim."""
     rows = []
+
+    def on(task: str, label: str) -> str:
+        return paper.cell_task(task, label, scenes)
+
+    def where(task: str, *labels: str) -> str:
+        """`` (on TASK)`` where the cells' runs come from another task than ``task``."""
+        tasks = sorted({on(task, label) for label in labels} - {task})
+        return f" (on {', '.join(tasks)})" if tasks else ""
 
     def add(claim: str, ours: str, test: str, verdict: str) -> None:
         rows.append({"claim": claim, "ours": ours, "test": test, "verdict": verdict})
@@ -78,26 +90,28 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         return f"{values.mean():.1f} ({seeds_text(len(values))})" if len(values) else "-"
 
     for (task, model), (mean, _) in paper.TABLE1.items():
-        ours = _finals(runs, task, model, window)
+        ours = _finals(runs, on(task, model), model, window)
         low, high = t_interval(ours)
         test = "-" if np.isnan(low) else f"95 % t-interval [{low:.1f}, {high:.1f}]"
         finished = [r for r in runs if r.finished]
-        verdict = against_paper(ours, mean) + _mark(finished, task, model)
-        add(f"Table 1 {task} {model}: {mean}", describe(ours), test, verdict)
+        verdict = against_paper(ours, mean) + _mark(finished, (on(task, model), model))
+        add(f"Table 1 {task} {model}: {mean}{where(task, model)}", describe(ours), test, verdict)
     for claim, task, a, b, kind in paper.COMPARISONS:
-        x, y = _finals(runs, task, a, window), _finals(runs, task, b, window)
+        x, y = _finals(runs, on(task, a), a, window), _finals(runs, on(task, b), b, window)
         test, verdict = _compare(x, y, kind)
-        add(claim, f"{a} {describe(x)} vs {b} {describe(y)}", test,
-            verdict + _mark(runs, task, a, b))  # fmt: skip
+        mark = _mark(runs, (on(task, a), a), (on(task, b), b))
+        add(claim + where(task, a, b), f"{a} {describe(x)} vs {b} {describe(y)}", test,
+            verdict + mark)  # fmt: skip
     until = paper.EARLY_UNTIL
-    x, y = _early(runs, "iiwa", "cnn-gn", until), _early(runs, "iiwa", "cnn-mlp", until)
+    images = on("iiwa", "cnn-gn")
+    x, y = _early(runs, images, "cnn-gn", until), _early(runs, images, "cnn-mlp", until)
     test, verdict = _compare(x, y, "greater")
     add(
         f"3D: CNN-GN learns faster than CNN-MLP until ~{until // 1000}k steps "
-        f"(mean return up to {until // 1000}k)",
+        f"(mean return up to {until // 1000}k){where('iiwa', 'cnn-gn')}",
         f"cnn-gn {describe(x)} vs cnn-mlp {describe(y)}",
         test,
-        verdict + _mark(runs, "iiwa", "cnn-gn", "cnn-mlp"),
+        verdict + _mark(runs, (images, "cnn-gn"), (images, "cnn-mlp")),
     )
     target, within, (low, high) = paper.NEAR_OPTIMAL
     for model in ("gn", "mlp"):
@@ -108,7 +122,7 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         ]
         at = np.array([_mean_between(r.curve, low, high) for r in group])
         verdict = _band_verdict(at, abs(at.mean() - target) <= within if len(at) else False)
-        verdict += _mark(group, "iiwa", model)
+        verdict += _mark(group, ("iiwa", model))
         add(f"3D: {model.upper()} near {target} after {low // 1000}-{high // 1000}k steps",
             describe(at),
             f"mean at {low // 1000}k-{high // 1000}k within {within} of {target} (about the "
@@ -118,14 +132,14 @@ def findings(runs: list[Run], window: int) -> pd.DataFrame:
         [
             final_performance(r.curve, window, r.budget)[1]
             for r in runs
-            if r.env == "iiwa" and r.label == "cnn-gn" and r.finished
+            if r.env == images and r.label == "cnn-gn" and r.finished
         ]
     )
     low, high = paper.SUCCESS_BAND
     verdict = _band_verdict(success, low <= success.mean() <= high if len(success) else False)
-    verdict += _mark([r for r in runs if r.finished], "iiwa", "cnn-gn")
+    verdict += _mark([r for r in runs if r.finished], (images, "cnn-gn"))
     ours = f"{success.mean():.0%} ({seeds_text(len(success))})" if len(success) else "-"
-    add("3D: CNN-GN reaches the target in ~85 % of episodes", ours,
+    add(f"3D: CNN-GN reaches the target in ~85 % of episodes{where('iiwa', 'cnn-gn')}", ours,
         f"within {100 * low:.0f}-{100 * high:.0f} %", verdict)  # fmt: skip
     return pd.DataFrame(rows)
 

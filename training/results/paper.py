@@ -17,6 +17,17 @@ TABLE1 = {
 }  # fmt: skip
 BUDGET = 1_000_000  # env steps a trial of the paper's trains
 
+# The task whose runs stand for a paper task's image cells, where not the task of its name: the
+# iiwa's run on the authors' scene, as stage 2's scene rule decided (docs/table1.md).
+IMAGE_SCENES = {"iiwa": "iiwa-authors-scene"}
+
+
+def cell_task(task: str, label: str, scenes: dict[str, str]) -> str:
+    """Our task whose runs of ``label`` stand for the paper's cell of ``task``: the image
+    models' (and their ablations') from ``scenes``, the state models' ``task`` itself."""
+    return scenes.get(task, task) if label.startswith("cnn-") else task
+
+
 # Section IV's comparisons of two cells' final returns: (claim, task, a, b, kind), kind
 # "same" (no significant difference) or "less" (a below b).
 COMPARISONS = (

@@ -142,19 +142,25 @@ def _loss(value: float | None) -> str:
     return "NaN" if value is None or np.isnan(value) else f"{value:.3f}"
 
 
-def paper_comparison(summary: pd.DataFrame) -> str:
-    """Table 1 beside the paper's: ours (mean +- within-run std) and theirs, per cell."""
-    tasks = [t for t in ("planar", "iiwa") if t in set(summary.task)]
+def paper_comparison(summary: pd.DataFrame, scenes: dict[str, str] = paper.IMAGE_SCENES) -> str:
+    """Table 1 beside the paper's: ours (mean +- within-run std) and theirs, per cell; a paper
+    task's image cells from our runs on ``scenes``' task for it (``paper.cell_task``)."""
+    ours_on = set(summary.task)
+    tasks = [t for t in ("planar", "iiwa") if {t, scenes.get(t, t)} & ours_on]
     lines = ["| task | " + " | ".join(MODEL_ORDER) + " |", "|---|" + "---|" * len(MODEL_ORDER)]
+    notes = []
     for task in tasks:
         cells = []
         for model in MODEL_ORDER:
             theirs = "{:.0f} +- {:.1f}".format(*paper.TABLE1[(task, model)])
-            row = summary[(summary.task == task) & (summary.model == model)]
+            row = summary[(summary.task == paper.cell_task(task, model, scenes))
+                          & (summary.model == model)]  # fmt: skip
             ours = "pending" if row.empty else _cell(row.iloc[0])
             cells.append(f"{ours} (paper {theirs})")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        if scenes.get(task, task) != task:
+            notes.append(f"{task}'s image cells: our runs on `{scenes[task]}`.")
+    return "\n".join([*lines, *(["", *notes] if notes else [])]) + "\n"
 
 
 def _cell(row) -> str:
