@@ -276,7 +276,7 @@ def test_a_short_budget_is_scored_on_what_was_trained_and_marked(tmp_path):
     assert verdicts["2D: CNN-GN matches GN"].endswith("(budget 2,048, not the paper's 1M)")
 
 
-def test_the_iiwa_image_cells_come_from_the_authors_scene_unless_told(tmp_path):
+def test_the_iiwa_image_cells_come_from_the_authors_scene_unless_told(tmp_path, capsys):
     """Stage 2's scene rule moved the iiwa's image cells to ``iiwa-authors-scene``: the paper's
     iiwa CNN-GN is scored on those runs, not on the tiled scene's pilot (nor averaged with it)."""
     steps = range(0, 300_001, 100_000)
@@ -301,6 +301,13 @@ def test_the_iiwa_image_cells_come_from_the_authors_scene_unless_told(tmp_path):
     assert iiwa.startswith("| iiwa | **-94 +- 1.0**, 3 seeds (paper -94")
     assert "iiwa's image cells: our runs on `iiwa-authors-scene`." in paper_comparison(summary)
     assert "**-190 +- 1.0**" in paper_comparison(summary, scenes={})
+    (tmp_path / "figures").mkdir()
+    figures = {p.name for p in plot_curves(runs, tmp_path / "figures")}
+    assert {"curves_iiwa_table1.png", "curves_iiwa.png", "curves_iiwa-authors-scene.png"} <= figures
+    assert not any("table1" in p.name for p in plot_curves(runs, tmp_path / "figures", {}))
+    with pytest.raises(SystemExit):
+        main([str(tmp_path), "--images-on", "mars=iiwa"])
+    assert "--images-on mars=iiwa: give PAPER_TASK=OUR_TASK" in capsys.readouterr().err
 
 
 def test_the_same_runs_draw_the_same_figure_files(tmp_path):

@@ -175,3 +175,10 @@ def test_curves_show_each_cell_on_each_arm_it_trained_on(tmp_path):
         for what in ("return", "success")
         for suffix in ("png", "svg")
     ]
+
+
+def test_a_run_without_evaluations_is_named(tmp_path):
+    config = train_config("table1", env="planar3", model="gn-any-arm")
+    run = RunFolder.create(config, tmp_path)
+    with pytest.raises(ValueError, match=f"{run.path}: no evaluations yet"):
+        cell_runs([run.path])

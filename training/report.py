@@ -50,6 +50,9 @@ def report(
     scenes: dict[str, str] = paper.IMAGE_SCENES,
 ) -> pd.DataFrame:
     runs = find_runs(root)
+    for task, ours in scenes.items():
+        if ours != task and not any(r.env == ours for r in runs):
+            print(f"no runs of {ours}: the paper's {task} image cells are pending", file=sys.stderr)
     out.mkdir(parents=True, exist_ok=True)
     summary = table(runs, window, threshold)
     abandoned = abandoned_runs(root)
@@ -65,7 +68,7 @@ def report(
     verdicts = findings(runs, window, scenes)
     write_text_atomic(out / "findings.csv", verdicts.to_csv(index=False))
     write_text_atomic(out / "findings.md", verdicts.to_markdown(index=False) + "\n")
-    plot_curves(runs, out)
+    plot_curves(runs, out, scenes)
     if iqm:
         write_text_atomic(out / "iqm.csv", interquartile_means(runs, window).to_csv(index=False))
     return summary

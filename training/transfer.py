@@ -249,7 +249,11 @@ def cell_runs(runs: list[Path]) -> list[Run]:
         folder = RunFolder(path)
         trained_on, model, start = cell_of(folder)
         label = f"{model} on {trained_on}" + ("" if start == "scratch" else f", {start}")
-        labelled += [dataclasses.replace(run, label=label) for run in read_run(folder)]
+        try:
+            arm_runs = read_run(folder)
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from error
+        labelled += [dataclasses.replace(run, label=label) for run in arm_runs]
     return labelled
 
 

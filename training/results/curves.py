@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 
 from training.files import atomic_path
+from training.results import paper
 from training.results.runs import MODEL_ORDER, Run, ordered_labels
 
 
@@ -50,15 +51,19 @@ def _figure(
     path: Path,
     column: str = "mean_return",
     threshold: float | None = None,
+    colours: dict[str, str] | None = None,
 ) -> list[Path]:
     """``path``.png and .svg: ``column`` against steps, mean and a std band per label (``black``
-    drawn in black), with ``threshold`` as a dashed line."""
+    drawn in black, the others in ``colours`` where given), with ``threshold`` as a dashed
+    line."""
     figure, axes = plt.subplots(figsize=(6.4, 4.2))
     if threshold is not None:
         axes.axhline(threshold, color="grey", linestyle="--", linewidth=1, label="threshold")
     for label in labels:
         curve = mean_curve([r for r in runs if r.label == label], column)
         style = {"color": "black", "linewidth": 2.0} if label == black else {}
+        if colours and label in colours and label != black:
+            style["color"] = colours[label]
         marker = "o" if len(curve) == 1 else None  # a single evaluation is a point
         (line,) = axes.plot(curve["step"], curve["mean"], label=label, marker=marker, **style)
         axes.fill_between(
@@ -69,7 +74,7 @@ def _figure(
             alpha=0.2,
         )
     axes.set_xlabel("environment steps")
-    axes.set_ylabel(YLABELS[column])
+    axes.set_ylabel(YLABELS.get(column, column))
     axes.set_title(title)
     axes.grid(alpha=0.3)
     axes.legend(fontsize=8)
@@ -85,12 +90,24 @@ def _figure(
     return written
 
 
-def plot_curves(runs: list[Run], out: Path) -> list[Path]:
+def plot_curves(
+    runs: list[Run], out: Path, scenes: dict[str, str] = paper.IMAGE_SCENES
+) -> list[Path]:
     """Evaluation return against steps, mean and a std band per model: ``curves_TASK`` with the
     Table 1 models (paper Figs. 3-4; CNN-GN in black), ``curves_TASK_ABLATION`` for each
     ablation with runs beyond its reference (Figs. 5-6) and ``curves_TASK_other`` for any runs
-    in neither."""
+    in neither; each task's own runs. Where a paper task's image cells come from another task
+    (``scenes``, ``paper.cell_task``), ``curves_TASK_table1`` has Table 1's cells as the report
+    scores them."""
     written = []
+    for task, scene in scenes.items():
+        cells = [r for r in runs if r.label in MODEL_ORDER
+                 and r.env == paper.cell_task(task, r.label, scenes)]  # fmt: skip
+        if scene == task or not any(r.env == scene for r in cells):
+            continue
+        labels = [m for m in MODEL_ORDER if any(r.label == m for r in cells)]
+        title = f"{task}, Table 1 with images on {scene}: mean +- std"
+        written += _figure(cells, labels, "cnn-gn", title, out / f"curves_{task}_table1")
     for env in sorted({r.env for r in runs}):
         here = [r for r in runs if r.env == env]
         labels = set(r.label for r in here)
@@ -116,15 +133,21 @@ def plot_curves(runs: list[Run], out: Path) -> list[Path]:
 def plot_arm_curves(runs: list[Run], stem: Path) -> list[Path]:
     """For each arm the runs trained on, ``STEM_ARM_return`` (with the task's report threshold)
     and ``STEM_ARM_success``: their evaluations on that arm against steps, mean and a std band
-    per label, in the order the labels first come."""
+    per label, in the order the labels first come; a label has one colour on every arm."""
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    labels = dict.fromkeys(r.label for r in runs)
+    colours = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
     written = []
     for env in dict.fromkeys(r.env for r in runs):
         here = [r for r in runs if r.env == env]
-        labels = list(dict.fromkeys(r.label for r in here))
+        shown = list(dict.fromkeys(r.label for r in here))
         safe = re.sub(r"[^\w.-]", "_", env)  # the task's name comes from a run's config.json
-        title = f"{env}: training evaluations, mean +- std over seeds"
         path = stem.parent / f"{stem.name}_{safe}"
-        threshold = here[0].threshold
-        written += _figure(here, labels, None, title, Path(f"{path}_return"), threshold=threshold)
-        written += _figure(here, labels, None, title, Path(f"{path}_success"), "success_rate")
+        for what, column, threshold in (
+            ("return", "mean_return", here[0].threshold),
+            ("success", "success_rate", None),
+        ):
+            title = f"{env}: training evaluations ({what}), mean +- std over seeds"
+            written += _figure(here, shown, None, title, Path(f"{path}_{what}"), column,
+                               threshold, colours)  # fmt: skip
     return written

@@ -43,7 +43,7 @@ class Run:
     @property
     def reference(self) -> float:
         """The scripted reach's mean return on the run's task (its scale; NaN where it cannot
-        run); computed on first use, once a task."""
+        run): computed on first use, once a task and folder."""
         return _reference(self.task, self.path)
 
     @property
@@ -147,8 +147,14 @@ def abandoned_runs(root: Path) -> pd.DataFrame:
 
 
 def _reference(task: TaskConfig, path: Path) -> float:
+    return _reference_of(json.dumps(task.to_dict(), sort_keys=True), str(path))
+
+
+@functools.cache
+def _reference_of(task_json: str, path: str) -> float:
+    """``scripted_return``, or NaN (said once) where it cannot run."""
     try:
-        return scripted_return(json.dumps(task.to_dict(), sort_keys=True))
+        return scripted_return(task_json)
     except (ValueError, FileNotFoundError, RuntimeError) as error:  # e.g. its SDF is elsewhere
         print(f"no scripted reach for {path}: {error}", file=sys.stderr)
         return float("nan")

@@ -158,7 +158,7 @@ def paper_comparison(summary: pd.DataFrame, scenes: dict[str, str] = paper.IMAGE
             ours = "pending" if row.empty else _cell(row.iloc[0])
             cells.append(f"{ours} (paper {theirs})")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
-        if scenes.get(task, task) != task:
+        if scenes.get(task, task) != task and scenes[task] in ours_on:
             notes.append(f"{task}'s image cells: our runs on `{scenes[task]}`.")
     return "\n".join([*lines, *(["", *notes] if notes else [])]) + "\n"
 
