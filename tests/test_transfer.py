@@ -13,6 +13,7 @@ from training.transfer import (
     fine_tuning_verdicts,
     main,
     more_arms_verdicts,
+    seen_arms,
     transfer_verdicts,
 )
 
@@ -106,6 +107,11 @@ def test_the_command_runs_each_model_on_the_arms_it_can_act_on(tmp_path, capsys)
     assert main([*args, "--out", str(out)]) == 0  # a rerun keeps what it made
     assert capsys.readouterr().out.count("kept from transfer.csv") == 3
     assert pd.read_csv(out).equals(table)
+    # A kept row's zero_shot is the run's, as the code sees it now (a fine-tune's source's arms
+    # were once counted zero-shot), and the table file says so.
+    table.assign(zero_shot=~table["zero_shot"]).to_csv(out, index=False)
+    assert main([*args, "--out", str(out)]) == 0
+    assert pd.read_csv(out)["zero_shot"].tolist() == table["zero_shot"].tolist()
     assert main([str(tmp_path / "nothing"), "--arms", "planar", "--out", str(out)]) == 2
     assert "run folder" in capsys.readouterr().err
     assert (
@@ -126,6 +132,9 @@ def test_a_copied_fine_tune_finds_its_source_beside_it(tmp_path):
         )
         run = RunFolder.create(tuned, tmp_path)
         assert cell_of(run) == ("planar4", "gn-any-arm", "fine-tuned from planar+planar3")
+        # Its source's arms were trained on too: on them it is not zero-shot.
+        assert seen_arms(run) == {"planar4", "planar", "planar3"}
+        assert seen_arms(source) == {"planar", "planar3"}
 
 
 def _evaluated(config, root, success: dict[str, list[float]]) -> RunFolder:

@@ -13,9 +13,10 @@ episodes and seed.
 
 The rules, per cell (the runs of one model trained on the same arms, from scratch or from the
 same source), over its seeds, with 95 % t-intervals (ddof = 1), at least three seeds a verdict:
-- transfer to an arm the cell never trained on: *transfers* if the mean zero-shot success is at
-  least half the mean success on the cell's own arms and the interval's lower bound is above
-  10 %; *partial* if the lower bound is above 10 %; *fails* otherwise;
+- transfer to an arm the cell never trained on (nor, fine-tuned, its source): *transfers* if
+  the mean zero-shot success is at least half the mean success on the cell's own arms and the
+  interval's lower bound is above 10 %; *partial* if the lower bound is above 10 %; *fails*
+  otherwise;
 - a cell trained on several arms against one trained on one of them, on an arm neither saw:
   the difference of the means with a 95 % Welch interval: *N arms help* above 0, *hurt*
   below, *no difference shown* otherwise;
@@ -53,19 +54,38 @@ MOVES = 0.10  # the success of an arm that hardly moves: an untrained policy sco
 SAME = ("model_file", "model_step", "episodes", "eval_seed")  # what a kept row must match
 
 
-def cell_of(run) -> tuple[str, str, str]:
+def cell_of(run: RunFolder) -> tuple[str, str, str]:
     """(trained on, model, start): the runs of one cell differ by their seed only."""
     config = run.config
     start = "scratch"
-    if config.init_from is not None:
-        source = Path(config.init_from)
-        if not source.exists():  # a grid copied elsewhere: its source beside it, as it was
-            source = run.path.parent / source.name
+    source = _source(run)
+    if source is not None:
         try:
             start = f"fine-tuned from {RunFolder(source).config.arms}"
         except (OSError, ValueError):  # the source folder is gone: its name says what it was
             start = f"fine-tuned from {source.name}"
     return config.arms, config.model, start
+
+
+def seen_arms(run: RunFolder) -> set[str]:
+    """The arms a run's policy was trained on: its own and, fine-tuned, its source's."""
+    arms = set(run.config.arms.split("+"))
+    source = _source(run)
+    if source is not None:
+        try:
+            arms |= seen_arms(RunFolder(source))
+        except (OSError, ValueError):  # the source folder is gone: only the run's own are known
+            pass
+    return arms
+
+
+def _source(run: RunFolder) -> Path | None:
+    """The folder a fine-tuned run started from (None from scratch): where its config names
+    it, or beside the run (a grid copied elsewhere keeps its source beside it, as it was)."""
+    if run.config.init_from is None:
+        return None
+    source = Path(run.config.init_from)
+    return source if source.exists() else run.path.parent / source.name
 
 
 def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, seed: int, out: Path):
@@ -83,20 +103,20 @@ def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, se
     for path in runs:
         run = RunFolder(path)
         config = run.config
-        trained_on = config.arms.split("+")
+        seen = seen_arms(run)
         file = model_path(run, which)
         own = {"model_file": str(file), "model_step": model_step(file), "episodes": episodes,
                "eval_seed": seed}  # fmt: skip
         cell = dict(zip(("trained_on", "model", "start"), cell_of(run), strict=True))
         any_arm = variant(config.model).any_arm
         for arm in arms:
-            zero_shot = names[arm] not in trained_on
+            zero_shot = names[arm] not in seen
             if zero_shot and not any_arm:
                 continue  # sized by the joint count: its own arm only
             row = kept.get((run.path.name, names[arm]))
             if row is not None and made_with(row, own):
                 print(f"{run.path.name} on {names[arm]}: kept from {out.name}")
-                rows.append(row)
+                rows.append({**row, "zero_shot": zero_shot})  # of the run, not the evaluation
                 continue
             print(f"{run.path.name} on {names[arm]}", flush=True)
             summary = evaluate(run.path, episodes, which, seed, progress=False, env=arm)
@@ -119,7 +139,10 @@ def evaluations(runs: list[Path], arms: list[str], episodes: int, which: str, se
                 }
             )
             write_text_atomic(out, pd.DataFrame(rows).to_csv(index=False))
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    if len(table):  # kept rows too, as this run sees them (and without the rows of runs left out)
+        write_text_atomic(out, table.to_csv(index=False))
+    return table
 
 
 def transfer_verdicts(table: pd.DataFrame) -> pd.DataFrame:
