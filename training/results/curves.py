@@ -40,6 +40,11 @@ ABLATION_FIGURES = {
 }
 
 
+def _file_name(task: str) -> str:
+    """A task's name as part of a file name (it comes from a run's config.json)."""
+    return re.sub(r"[^\w.-]", "_", task)
+
+
 YLABELS = {"mean_return": "mean evaluation return", "success_rate": "evaluation success rate"}
 
 
@@ -111,7 +116,7 @@ def plot_curves(
     for env in sorted({r.env for r in runs}):
         here = [r for r in runs if r.env == env]
         labels = set(r.label for r in here)
-        safe = re.sub(r"[^\w.-]", "_", env)  # the task's name comes from a run's config.json
+        safe = _file_name(env)
         main_labels = [m for m in MODEL_ORDER if m in labels] or ordered_labels(labels)
         title = f"{env}: mean +- std over seeds"
         written += _figure(here, main_labels, "cnn-gn", title, out / f"curves_{safe}")
@@ -141,7 +146,7 @@ def plot_arm_curves(runs: list[Run], stem: Path) -> list[Path]:
     for env in dict.fromkeys(r.env for r in runs):
         here = [r for r in runs if r.env == env]
         shown = list(dict.fromkeys(r.label for r in here))
-        safe = re.sub(r"[^\w.-]", "_", env)  # the task's name comes from a run's config.json
+        safe = _file_name(env)
         path = stem.parent / f"{stem.name}_{safe}"
         for what, column, threshold in (
             ("return", "mean_return", here[0].threshold),
