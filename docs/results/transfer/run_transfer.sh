@@ -15,14 +15,16 @@
 #   3. `training.transfer` over them all, on iiwa and panda.
 # PART 3d-jacobian: the same on iiwa-jacobian and panda-jacobian (the joints' Jacobian columns
 #   as features; the probe's second rule in README.md picks it), into its own OUT_DIR.
+# PART cnn: cnn-gn-any-arm on planar3, seed 0 (the camera sees the arm), on planar, planar3 and
+#   planar4, into its own OUT_DIR.
 # Run it from inside a frozen checkout (Python imports `training` from the working directory).
 # Rerunning skips finished trials and resumes interrupted ones from their checkpoints (every
 # 25k steps). The finished trials committed under docs/results/transfer/runs/ are copied into
 # OUT_DIR first, so that a new machine (whose OUT_DIR has none of them) skips them too.
 # Usage: cd FROZEN_CHECKOUT && PYTHON=VENV/bin/python docs/results/transfer/run_transfer.sh \
-#   OUT_DIR [planar|3d|3d-jacobian]
+#   OUT_DIR [planar|3d|3d-jacobian|cnn]
 set -uo pipefail
-out=${1:?usage: run_transfer.sh OUT_DIR [planar|3d|3d-jacobian]}
+out=${1:?usage: run_transfer.sh OUT_DIR [planar|3d|3d-jacobian|cnn]}
 part=${2:-planar}
 py=${PYTHON:-.venv/bin/python}
 trial() {  # ENV MODEL SEED [more training.experiment flags]
@@ -37,7 +39,8 @@ case "$part" in
   planar) ;;
   3d) iiwa=iiwa panda=panda;;
   3d-jacobian) iiwa=iiwa-jacobian panda=panda-jacobian;;
-  *) echo "unknown part $part: planar, 3d or 3d-jacobian" >&2; exit 2;;
+  cnn) ;;
+  *) echo "unknown part $part: planar, 3d, 3d-jacobian or cnn" >&2; exit 2;;
 esac
 mkdir -p "$out"
 case "$part" in
@@ -60,6 +63,10 @@ case "$part" in
       trial "$iiwa" gn-any-arm "$seed" --set init_from="$out/$panda-gn-any-arm-table1-seed$seed"
     done
     arms=$iiwa,$panda;;
+  cnn)
+    done_runs 'planar3-cnn-gn-any-arm-*'
+    trial planar3 cnn-gn-any-arm 0
+    arms=planar,planar3,planar4;;
 esac
 "$py" -m training.transfer "$out"/*/ --arms "$arms" --episodes 100 --out "$out/transfer.csv" \
   || echo "FAILED: training.transfer"
