@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Table 1, stage 2: the image cells CNN-GN and CNN-MLP at 5 seeds on both tasks, in two lanes
-# that run at once, each one trial at a time on one core (one env process, one update thread):
-# two such trials at once give 1.78x the steps per hour of one (BENCHMARKS.md, "Lanes").
+# that run at once, each one trial at a time on one core (its envs in its own process, one update
+# thread: 1.33x the steps of one env process a lane, and bitwise the same training; BENCHMARKS.md,
+# "Lanes").
 #   lane planar: CNN-MLP seed 0, then CNN-GN and CNN-MLP seeds 1-4, seed by seed;
 #   lane iiwa:   the same on IIWA_TASK (a task name or file), run only when IIWA_TASK is set,
 #                since the iiwa's scene is decided first (iiwa_vision/README.md); until then
@@ -29,13 +30,14 @@ ray=$(dirname "$py")/ray
 "$ray" get-auth-token --generate > /dev/null
 "$ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
   --num-cpus 2 --include-dashboard false --disable-usage-stats
-# One lane alone gets both cores (two env processes, two update threads).
+# One lane alone gets both cores (two env processes, two update threads); a one-core lane steps
+# its envs in its own process.
 cpus=${LANE_CPUS:-$([ -n "${IIWA_TASK:-}" ] && echo 1 || echo 2)}
+workers=$([ "$cpus" = 1 ] && echo 0 || echo "$cpus")
 grid() {
   "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial "$cpus" \
-    --set update_threads="$cpus" --set checkpoint_every=25000 --out "$out" --preset table1 \
-    --env "$1" --models "$2" \
-    --seeds "$3" || echo "FAILED: $*"
+    --set update_threads="$cpus" --set workers="$workers" --set checkpoint_every=25000 \
+    --out "$out" --preset table1 --env "$1" --models "$2" --seeds "$3" || echo "FAILED: $*"
 }
 bash docs/results/copy_finished.sh docs/results/table1/runs "$out" \
   '*-cnn-gn-table1-seed*' '*-cnn-mlp-table1-seed*'

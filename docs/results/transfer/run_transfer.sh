@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Transfer across arms (README.md here), in one lane: one trial at a time on one core (one env
-# process, one update thread), state models, 1M steps each, in the order that informs most.
+# Transfer across arms (README.md here), in one lane: one trial at a time on one core (its envs in
+# its own process, one update thread), 1M steps each, in the order that informs most.
 # PART planar (the default):
 #   1. gn-any-arm on planar+planar3, seeds 0-2: one policy trained on two arms;
 #   2. gn-any-arm on planar3 alone, seeds 1-2 (seed 0 is the pilot of runs/, copied in: the
@@ -29,8 +29,8 @@ part=${2:-planar}
 py=${PYTHON:-.venv/bin/python}
 trial() {  # ENV MODEL SEED [more training.experiment flags]
   "$py" -m training.experiment --steps 1000000 --cpus-per-trial 1 --set update_threads=1 \
-    --set checkpoint_every=25000 --out "$out" --preset table1 --env "$1" --models "$2" \
-    --seeds "$3-$3" "${@:4}" || echo "FAILED: $*"
+    --set workers=0 --set checkpoint_every=25000 --out "$out" --preset table1 --env "$1" \
+    --models "$2" --seeds "$3-$3" "${@:4}" || echo "FAILED: $*"
 }
 done_runs() {  # 'PATTERN'...: the committed finished runs of these names, into OUT_DIR
   bash docs/results/copy_finished.sh docs/results/transfer/runs "$out" "$@"
