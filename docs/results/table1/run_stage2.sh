@@ -30,13 +30,13 @@ ray=$(dirname "$py")/ray
 "$ray" get-auth-token --generate > /dev/null
 "$ray" start --head --node-ip-address 127.0.0.1 --port "${address#*:}" \
   --num-cpus 2 --include-dashboard false --disable-usage-stats
-# One lane alone gets both cores (two env processes, two update threads), a one-core lane one
-# env process: on long image trials that beats envs in the lane's own process by 1.53x
-# (BENCHMARKS.md, "Image lanes on the faster machine").
+# One lane alone gets both cores (two env processes, two update threads); a one-core lane steps
+# its envs in its own process.
 cpus=${LANE_CPUS:-$([ -n "${IIWA_TASK:-}" ] && echo 1 || echo 2)}
+workers=$([ "$cpus" = 1 ] && echo 0 || echo "$cpus")
 grid() {
   "$py" -m training.experiment --address "$address" --steps 1000000 --cpus-per-trial "$cpus" \
-    --set update_threads="$cpus" --set workers="$cpus" --set checkpoint_every=25000 \
+    --set update_threads="$cpus" --set workers="$workers" --set checkpoint_every=25000 \
     --out "$out" --preset table1 --env "$1" --models "$2" --seeds "$3" || echo "FAILED: $*"
 }
 bash docs/results/copy_finished.sh docs/results/table1/runs "$out" \
