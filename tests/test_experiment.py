@@ -4,8 +4,8 @@ import dataclasses
 
 import pytest
 
-from tests.helpers import tiny_args
-from training.experiment import GRIDS, TABLE1_TASKS, main, other_settings, trials
+from tests.helpers import tiny_args, trained_run
+from training.experiment import GRIDS, TABLE1_TASKS, main, other_settings, run_trial, trials
 from training.export_results import main as export_main
 from training.report import main as report_main
 from training.runs.folder import RunFolder, trial_state
@@ -148,6 +148,17 @@ def test_which_differences_make_another_experiment():
     assert not other_settings(gn.replace(encoder=lr), gn)
     algorithm1 = dataclasses.replace(cnn.encoder, fit_before_ppo=False)  # the order of the fits
     assert other_settings(cnn.replace(encoder=algorithm1), cnn)
+
+
+def test_a_resumed_trial_runs_with_the_reruns_execution_settings(tmp_path, capsys):
+    """Regression: a resume kept the folder's workers, threads and checkpoint interval, and
+    took only the rerun's budget."""
+    run = trained_run(tmp_path, steps=256)  # in-process envs, checkpoints every 10,000
+    rerun = run.config.replace(steps=512, workers=1, checkpoint_every=256, update_threads=2)
+    assert run_trial(rerun.to_json(), str(run.path))["status"] == "finished"
+    assert "workers: 0 -> 1, checkpoint_every: 10000 -> 256" in capsys.readouterr().out
+    assert RunFolder(run.path).config == rerun
+    assert run.eval_rows()[-1]["step"] == 512
 
 
 def test_a_fine_tune_is_the_same_trial_wherever_its_source_folder_lies():

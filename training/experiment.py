@@ -5,9 +5,10 @@
     python -m training.experiment --grid table1-planar --out runs/planar-table1
 
 A local Ray is started by default; ``--address`` joins an existing cluster (every node needs
-graphreach installed). Rerunning skips finished trials and resumes interrupted ones; a failed
-trial is reported and the others go on. An image trial whose encoder has not learned by 50k
-steps is abandoned, as the authors' were, and the cell's next seed runs in its place
+graphreach installed). Rerunning skips finished trials and resumes interrupted ones with the
+rerun's budget and execution settings (workers, threads, checkpoints); a failed trial is
+reported and the others go on. An image trial whose encoder has not learned by 50k steps is
+abandoned, as the authors' were, and the cell's next seed runs in its place
 (``encoder.abandon_steps``, ``encoder.abandon_loss``; docs/table1.md).
 Then: ``python -m training.report OUT --out ...``.
 """
@@ -32,6 +33,7 @@ from training.settings.config import (
     parse_settings,
     train_config,
 )
+from training.settings.trial import execution
 
 ALL_MODELS = ("cnn-gn", "cnn-mlp", "cnn-mlp-img", "gn", "mlp")  # Table 1's columns
 IMAGE_MODELS = tuple(m for m in ALL_MODELS if VARIANTS[m].uses_images)
@@ -144,7 +146,8 @@ def run_trial(config_json: str, run_dir: str) -> dict:
     run = RunFolder(folder)
     if other_settings(run.config, config):
         raise ValueError(f"{folder} was run with other settings; remove it or use another --out")
-    return train(run, resume=True, steps=config.steps)  # a new budget: trained on to it
+    settings = execution(config)  # a rerun's budget (trained on to it), workers, threads...
+    return train(run, resume=True, steps=settings.pop("steps"), execution=settings)
 
 
 def run_grid(

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat, configure
@@ -57,11 +58,14 @@ def train(
     resume: bool = False,
     steps: int | None = None,
     callbacks: Sequence[BaseCallback] = (),
+    execution: Mapping[str, Any] | None = None,
 ) -> dict:
     """Run (or continue) training in ``run``, holding its lock; return the summary.
 
     ``steps``: a new budget for a resumed run (train on to it), set under the lock; not below
     the run's newest checkpoint.
+    ``execution``: a resumed run's other execution settings (workers, threads, device,
+    checkpoints; ``trial.execution``), set under the lock in place of its own.
     ``callbacks``: more SB3 callbacks, called after ours (signals, the restart rule,
     evaluation, checkpoints, progress). One that stops training leaves a checkpoint of its
     rollout's start, as a signal does, and the status "stopped".
@@ -89,6 +93,10 @@ def train(
             say(f"budget: {run.config.steps:,} -> {steps:,} steps")
             run.set_config(run.config.replace(steps=steps))
             run.final_model.unlink(missing_ok=True)  # not finished at the new budget
+        changed = {k: v for k, v in (execution or {}).items() if getattr(run.config, k) != v}
+        if changed:
+            say(", ".join(f"{k}: {getattr(run.config, k)} -> {v}" for k, v in changed.items()))
+            run.set_config(run.config.replace(**changed))
         try:
             return _train(run, resume, checkpoint, checkpoints, callbacks)
         except BaseException:

@@ -68,6 +68,15 @@ def defining(config: Any, prefix: str = "") -> dict[str, Any]:
     return values
 
 
+def execution(config: Any) -> dict[str, Any]:
+    """``{name: value}`` of the fields of role ``execution``: what a rerun may change."""
+    return {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(config)
+        if role_of(f) == EXECUTION
+    }
+
+
 def _text(value: Any) -> str:
     if isinstance(value, bool):
         return str(value).lower()
