@@ -156,7 +156,11 @@ def test_a_resumed_trial_runs_with_the_reruns_execution_settings(tmp_path, capsy
     run = trained_run(tmp_path, steps=256)  # in-process envs, checkpoints every 10,000
     rerun = run.config.replace(steps=512, workers=1, checkpoint_every=256, update_threads=2)
     assert run_trial(rerun.to_json(), str(run.path))["status"] == "finished"
-    assert "workers: 0 -> 1, checkpoint_every: 10000 -> 256" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert all(
+        f in said
+        for f in ("workers: 0 -> 1", "checkpoint_every: 10000 -> 256", "update_threads: 1 -> 2")
+    )
     assert RunFolder(run.path).config == rerun
     assert run.eval_rows()[-1]["step"] == 512
 

@@ -6,7 +6,7 @@
 
 A local Ray is started by default; ``--address`` joins an existing cluster (every node needs
 graphreach installed). Rerunning skips finished trials and resumes interrupted ones with the
-rerun's budget and execution settings (workers, threads, checkpoints); a failed trial is
+rerun's budget and execution settings (workers, threads, device, checkpoints); a failed trial is
 reported and the others go on. An image trial whose encoder has not learned by 50k steps is
 abandoned, as the authors' were, and the cell's next seed runs in its place
 (``encoder.abandon_steps``, ``encoder.abandon_loss``; docs/table1.md).

@@ -64,8 +64,8 @@ def train(
 
     ``steps``: a new budget for a resumed run (train on to it), set under the lock; not below
     the run's newest checkpoint.
-    ``execution``: a resumed run's other execution settings (workers, threads, device,
-    checkpoints; ``trial.execution``), set under the lock in place of its own.
+    ``execution``: other execution settings (workers, threads, device, checkpoints;
+    ``trial.execution``) in place of the run's own, set under the lock: a rerun's, on resume.
     ``callbacks``: more SB3 callbacks, called after ours (signals, the restart rule,
     evaluation, checkpoints, progress). One that stops training leaves a checkpoint of its
     rollout's start, as a signal does, and the status "stopped".

@@ -69,7 +69,8 @@ def defining(config: Any, prefix: str = "") -> dict[str, Any]:
 
 
 def execution(config: Any) -> dict[str, Any]:
-    """``{name: value}`` of the fields of role ``execution``: what a rerun may change."""
+    """``{name: value}`` of the fields of role ``execution``: what a rerun may change (top-level
+    fields only: no sub-config has one)."""
     return {
         f.name: getattr(config, f.name)
         for f in dataclasses.fields(config)
