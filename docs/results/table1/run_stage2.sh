@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Table 1, stage 2: the image cells CNN-GN and CNN-MLP at 5 seeds on both tasks, in two lanes
 # that run at once, each one trial at a time on one core (its envs in its own process, one update
-# thread: bitwise the same training, 1.33x the steps of one env process a lane on short runs and
-# the same on long image trials, alternated four times; BENCHMARKS.md, "Lanes" and "Image lanes on the faster machine").
+# thread: bitwise the same training; 1.33x the steps of one env process a lane on short runs, no
+# difference on long image trials; BENCHMARKS.md, "Lanes" and "Image lanes on the faster machine").
 #   lane planar: CNN-MLP seed 0, then CNN-GN and CNN-MLP seeds 1-4, seed by seed;
 #   lane iiwa:   the same on IIWA_TASK (a task name or file), run only when IIWA_TASK is set,
 #                since the iiwa's scene is decided first (iiwa_vision/README.md); until then
