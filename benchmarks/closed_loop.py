@@ -1,7 +1,7 @@
 """Closed-loop evaluation's cost per control step, wall and CPU, at 1 and 2 PyTorch threads:
 what ``training.evaluate`` (and so ``training.robustness``) spends per step of a trained run.
 For an image model, also the policy's part of a step on one thread: its action and the
-encoder's estimate of the target from one pass of the encoder (``DeterministicPolicy``), against
+encoder's estimate of the target from one pass of the encoder (``TrainedPolicy``), against
 SB3's ``predict`` and the encoder's own ``predict``, a pass each.
 
     python benchmarks/closed_loop.py RUN_DIR [--episodes 3] [--repeats 2]
@@ -26,7 +26,7 @@ from diagrams.config import TaskConfig
 from diagrams.task import sample_target
 from training.evaluate import policy_loop
 from training.learning.algorithm import torch_threads
-from training.learning.checkpoints import DeterministicPolicy
+from training.learning.checkpoints import TrainedPolicy
 
 
 def per_step(loop: ClosedLoop, episodes: int, threads: int) -> tuple[float, float]:
@@ -42,7 +42,7 @@ def per_step(loop: ClosedLoop, episodes: int, threads: int) -> tuple[float, floa
 
 
 def policy_part(
-    closed: DeterministicPolicy, task: TaskConfig, frames: int, repeats: int
+    closed: TrainedPolicy, task: TaskConfig, frames: int, repeats: int
 ) -> dict[str, list[float]]:
     """CPU ms per step of the action and the estimate, one pass of the encoder or two, on the
     observations of ``frames`` random-action steps of the run's own env."""

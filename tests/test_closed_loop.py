@@ -110,6 +110,37 @@ def test_evaluate_exports_the_documented_schema(trained_run, tmp_path):
 
 
 @pytest.mark.slow
+def test_sampled_actions_are_the_policys_gaussian_seeded_by_seed(trained_run, tmp_path, capsys):
+    """--sample-actions: the same targets, actions drawn around the mean, repeatable by seed."""
+    from training.learning.checkpoints import load_policy
+
+    paths = {name: tmp_path / f"{name}.parquet" for name in ("mean", "a", "b", "other")}
+    mean = evaluate(trained_run, 2, export=paths["mean"], progress=False)
+    for name, seed in (("a", 0), ("b", 0)):
+        summary = evaluate(
+            trained_run, 2, seed=seed, export=paths[name], progress=False, sample_actions=True
+        )
+        assert summary["actions"] == "sampled"
+    command = [str(trained_run), "--episodes", "2", "--seed", "1", "--sample-actions"]
+    assert main([*command, "--export", str(paths["other"])]) == 0
+    assert ", sampled actions: return" in capsys.readouterr().out
+    assert mean["actions"] == "mean"
+    rows = {name: pq.read_table(path).to_pandas() for name, path in paths.items()}
+    first = {name: table[table.step == 0] for name, table in rows.items()}
+    assert list(first["a"].target.map(tuple)) == list(first["mean"].target.map(tuple))
+    np.testing.assert_array_equal(np.stack(rows["a"].action), np.stack(rows["b"].action))
+    assert not np.array_equal(np.stack(first["a"].action), np.stack(first["other"].action))
+    # Step 0 starts from the same state and image: its sampled action is the mean one plus
+    # Gaussian noise of the policy's std (clipped to the action space's [-1, 1]).
+    config = RunFolder(trained_run).config
+    env = diagrams.ReachEnv(config=config.task, camera=True)
+    spaces = env.observation_space, env.action_space, env.kinematic_graph
+    std = load_policy(trained_run / "best_model.zip", config, *spaces)[0].log_std.exp()
+    noise = np.stack(first["a"].action) - np.stack(first["mean"].action)
+    assert np.all(noise != 0) and np.all(np.abs(noise) < 5 * std.detach().numpy())
+
+
+@pytest.mark.slow
 def test_bare_export_and_video_go_into_the_run_folder(trained_run, capsys):
     assert main([str(trained_run), "--episodes", "1", "--export", "--video"]) == 0
     out = capsys.readouterr().out
@@ -136,7 +167,7 @@ def _replay(env, policy, target):
 @pytest.mark.slow
 def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_path, capsys):
     """Regression: every episode once carried the last episode's target, reward and distance."""
-    from training.learning.checkpoints import DeterministicPolicy, load_policy
+    from training.learning.checkpoints import TrainedPolicy, load_policy
     from training.runs.folder import RunFolder
 
     export = tmp_path / "traj.parquet"
@@ -146,7 +177,7 @@ def test_exported_episodes_each_match_an_independent_replay(trained_run, tmp_pat
     config = RunFolder(trained_run).config
     env = diagrams.ReachEnv(config=config.task, camera=True)
     spaces = env.observation_space, env.action_space, env.kinematic_graph
-    policy = DeterministicPolicy(load_policy(trained_run / "best_model.zip", config, *spaces)[0])
+    policy = TrainedPolicy(load_policy(trained_run / "best_model.zip", config, *spaces)[0])
     targets, returns = [], []
     for episode, group in rows.groupby("episode"):
         target = np.stack(group["target"])
@@ -172,13 +203,13 @@ def test_the_action_and_the_target_estimate_share_one_pass_of_the_encoder(traine
     stay what SB3's predict and the encoder's own predict give."""
     import torch as th
 
-    from training.learning.checkpoints import DeterministicPolicy, load_policy
+    from training.learning.checkpoints import TrainedPolicy, load_policy
 
     config = RunFolder(trained_run).config
     env = diagrams.ReachEnv(config=config.task, camera=True)
     spaces = env.observation_space, env.action_space, env.kinematic_graph
     policy = load_policy(trained_run / "best_model.zip", config, *spaces)[0]
-    closed = DeterministicPolicy(policy)
+    closed = TrainedPolicy(policy)
     passes = []
     policy.encoder.conv1.register_forward_hook(lambda *_: passes.append(1))
     observation, _ = env.reset(seed=3)

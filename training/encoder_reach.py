@@ -33,7 +33,7 @@ def reach_episodes(run_dir: Path, which: str, episodes: int, seed: int) -> list[
     from diagrams import ReachEnv
     from diagrams.scripted_reach import ScriptedReach
     from diagrams.task import sample_target
-    from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
+    from training.learning.checkpoints import TrainedPolicy, load_policy, model_path
     from training.runs.folder import RunFolder
 
     run = RunFolder(run_dir)
@@ -45,7 +45,7 @@ def reach_episodes(run_dir: Path, which: str, episodes: int, seed: int) -> list[
     spaces = (env.observation_space, env.action_space)
     policy, step = load_policy(path, config, *spaces, env.kinematic_graph)
     print(f"encoder: {path} (step {step:,})", flush=True)
-    encoder = DeterministicPolicy(policy)
+    encoder = TrainedPolicy(policy)
     if not encoder.estimates_target:
         raise ValueError(f"{run_dir}'s encoder predicts {config.encoder.objective}, not the target")
     scale = config.task.target_scale

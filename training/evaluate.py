@@ -2,6 +2,7 @@
 
     python -m training.evaluate RUN_DIR --episodes 100 [--export [traj.parquet]]
         [--video [out.mp4]] [--meshcat] [--model best|final|latest|STEP] [--seed 0]
+        [--sample-actions]
 
 A bare --export or --video, or a bare file name, writes into the run folder.
 
@@ -27,7 +28,7 @@ if TYPE_CHECKING:
 
     from diagrams.closed_loop import ClosedLoop, Episode
     from diagrams.shifts import Shift
-    from training.learning.checkpoints import DeterministicPolicy
+    from training.learning.checkpoints import TrainedPolicy
     from training.settings.config import TrainConfig
 
 PROG = "python -m training.evaluate"
@@ -38,7 +39,7 @@ class EncodedTarget:
     """A state policy acting on an image model's estimate of the target instead of the truth:
     how much of an image model's gap the encoder's error alone explains."""
 
-    def __init__(self, policy: DeterministicPolicy, encoder: DeterministicPolicy) -> None:
+    def __init__(self, policy: TrainedPolicy, encoder: TrainedPolicy) -> None:
         self.policy, self.encoder = policy, encoder
 
     def __call__(self, observation: dict) -> np.ndarray:
@@ -168,7 +169,7 @@ class PolicyLoop:
     """A run's trained policy in closed loop (``policy_loop``), and what it was built from."""
 
     loop: ClosedLoop
-    policy: DeterministicPolicy  # the trained policy the loop drives (before any wrapper)
+    policy: TrainedPolicy  # the trained policy the loop drives (before any wrapper)
     config: TrainConfig  # the run's, on the arm the policy acts on
     model: Path  # the model file
     step: int  # its training step
@@ -186,6 +187,7 @@ def policy_loop(
     shift: Shift | None = None,
     record_frames: bool = False,
     meshcat: bool = False,
+    sample_actions: bool = False,
 ) -> PolicyLoop:
     """``run_dir``'s ``which`` model as a ClosedLoop, with ``evaluate``'s options (the same
     meaning); ``record_frames`` keeps each episode's frames, for a video. Meshcat starts once
@@ -200,7 +202,7 @@ def policy_loop(
     from diagrams.closed_loop import ClosedLoop
     from diagrams.config import task_config
     from models import variant
-    from training.learning.checkpoints import DeterministicPolicy, load_policy, model_path
+    from training.learning.checkpoints import TrainedPolicy, load_policy, model_path
     from training.runs.folder import RunFolder, same_arm
     from training.settings.config import ENV_PRESET
 
@@ -224,7 +226,7 @@ def policy_loop(
         other_arm=other_arm,
     )  # fmt: skip
     print(f"model: {path} (step {step:,})", flush=True)
-    policy = trained = DeterministicPolicy(policy)
+    policy = trained = TrainedPolicy(policy, deterministic=not sample_actions)
     task = config.task
     if target_from is not None:
         source = RunFolder(target_from)
@@ -243,7 +245,7 @@ def policy_loop(
             source_spec.action_space(), reach.graph,
         )  # fmt: skip
         print(f"target from the encoder of {encoder_path} (step {encoder_step:,})", flush=True)
-        policy = EncodedTarget(policy, DeterministicPolicy(encoder))
+        policy = EncodedTarget(policy, TrainedPolicy(encoder))
         if not policy.estimates_target:
             raise ValueError(f"{target_from}'s encoder does not predict the target")
     sees = images or target_from is not None
@@ -282,13 +284,17 @@ def evaluate(
     target_model: str = "best",
     env: str | None = None,
     shift: Shift | None = None,
+    sample_actions: bool = False,
 ) -> dict:
     """Run ``episodes`` closed-loop episodes of ``run_dir``'s policy (``which`` model); with
     ``target_from``, a state policy acts on that image run's encoder's estimate of the target;
     with ``env`` (a task or a task file), on that arm instead of its own: zero-shot; with
-    ``shift``, an image policy sees its scene under that visual shift (the same targets)."""
+    ``shift``, an image policy sees its scene under that visual shift (the same targets); with
+    ``sample_actions``, each action is drawn from the policy's Gaussian (seeded by ``seed``), as
+    in training, instead of being its mean."""
     import imageio.v2 as imageio
     import pyarrow.parquet as pq
+    import torch as th
     from tqdm import tqdm
 
     from diagrams.task import sample_target
@@ -305,10 +311,13 @@ def evaluate(
         shift=shift,
         record_frames=video is not None,
         meshcat=meshcat,
+        sample_actions=sample_actions,
     )
     loop, config, path, step, sees = built.loop, built.config, built.model, built.step, built.sees
     visualizer = built.meshcat
     rng = np.random.default_rng(seed)
+    if sample_actions:
+        th.manual_seed(seed)  # SB3 samples actions from torch's global generator
     results = []
     with contextlib.ExitStack() as files:
         # One sample at a time: a second thread spins, doubling the CPU time (BENCHMARKS.md).
@@ -341,6 +350,7 @@ def evaluate(
         "episodes": episodes,
         "model": str(path),
         "step": step,
+        "actions": "sampled" if sample_actions else "mean",
         "mean_return": float(np.mean([e.episode_return for e in results])),
         "std_return": float(np.std([e.episode_return for e in results])),
         "success_rate": float(np.mean([e.success for e in results])),
@@ -393,6 +403,11 @@ def main(argv: list[str] | None = None) -> int:
         help="act on another arm than the run's, zero-shot: a task or a task file (the "
         "*-any-arm models only; default: the run's own task)%(default).0s",
     )  # fmt: skip
+    parser.add_argument(
+        "--sample-actions", action="store_true",
+        help="draw each action from the policy's Gaussian, as in training, seeded by --seed "
+        "(default: its mean, as the evaluations during training)%(default).0s",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     for name in ("export", "video"):  # relative names go into the run folder
         path = getattr(args, name)
@@ -416,14 +431,16 @@ def main(argv: list[str] | None = None) -> int:
             target_from=args.target_from,
             target_model=args.target_model,
             env=args.env,
+            sample_actions=args.sample_actions,
         )
     except (ValueError, OSError) as error:  # OSError: e.g. an --export path that cannot be
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(
-        f"{summary['task']}, {summary['episodes']} episodes: return {summary['mean_return']:.1f} "
-        f"+- {summary['std_return']:.1f}, success {summary['success_rate']:.0%}, "
-        f"length {summary['mean_length']:.1f}"
+        f"{summary['task']}, {summary['episodes']} episodes"
+        + (", sampled actions" if args.sample_actions else "")
+        + f": return {summary['mean_return']:.1f} +- {summary['std_return']:.1f}, "
+        f"success {summary['success_rate']:.0%}, length {summary['mean_length']:.1f}"
         + (
             f", encoder error {summary['encoder_error_m']:.3f} m"
             if "encoder_error_m" in summary

@@ -83,7 +83,7 @@ def drift(
     from training.encoder_probe import collect_frames
     from training.evaluate import evaluate
     from training.learning.algorithm import torch_threads
-    from training.learning.checkpoints import DeterministicPolicy, load_policy
+    from training.learning.checkpoints import TrainedPolicy, load_policy
     from training.runs.folder import RunFolder
 
     run = RunFolder(run_dir)
@@ -108,7 +108,7 @@ def drift(
         features = features.numpy()
         row = {"model": name, "model_file": str(path), "step": step}
         row.update(frame_episodes=frame_episodes, frames=len(frames), episodes=episodes, seed=seed)
-        if DeterministicPolicy(policy).estimates_target:  # its head predicts the target
+        if TrainedPolicy(policy).estimates_target:  # its head predicts the target
             error = np.linalg.norm(estimate - truth, axis=1)
             row["encoder_error_m"] = float(error.mean())
             row["outer_ring_error_m"] = float(error[outer].mean()) if outer.any() else np.nan

@@ -1,5 +1,5 @@
 """Checkpoints and models, saved atomically and loaded without unpickling anything; a loaded
-policy as the callable the closed loop drives (``DeterministicPolicy``).
+policy as the callable the closed loop drives (``TrainedPolicy``).
 
 A checkpoint is an SB3 zip (model, both optimisers, step count; ``PPO.load`` reads it too) and,
 beside it, the RNG states of Python, NumPy, torch (and each GPU's, once used) and every env as
@@ -343,15 +343,17 @@ def rng_states(env: VecEnv) -> dict:
     return states
 
 
-class DeterministicPolicy:
+class TrainedPolicy:
     """A ReachPolicy as the callable PolicySystem expects; the encoder's target estimate too.
 
+    It acts with its Gaussian's mean (the evaluations during training do too), or with
+    ``deterministic=False`` samples actions as training does, from torch's global generator.
     The encoder runs once a camera frame: the action and the estimate of one control step share
     the last frame's features (BENCHMARKS.md, "Closed-loop evaluation").
     """
 
-    def __init__(self, policy) -> None:
-        self.policy = policy
+    def __init__(self, policy, deterministic: bool = True) -> None:
+        self.policy, self.deterministic = policy, deterministic
         self._frame: tuple[np.ndarray, th.Tensor] | None = None  # the last image, its features
 
     def _features(self, image: np.ndarray) -> th.Tensor:
@@ -363,7 +365,7 @@ class DeterministicPolicy:
     def __call__(self, observation: dict) -> np.ndarray:
         if self.policy.uses_images:
             observation = {**observation, FEATURES_KEY: self._features(observation["image"])}
-        return self.policy.predict(observation, deterministic=True)[0]
+        return self.policy.predict(observation, deterministic=self.deterministic)[0]
 
     @property
     def estimates_target(self) -> bool:
