@@ -438,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(
         f"{summary['task']}, {summary['episodes']} episodes"
-        + (", sampled actions" if args.sample_actions else "")
+        + (", sampled actions" if summary["actions"] == "sampled" else "")
         + f": return {summary['mean_return']:.1f} +- {summary['std_return']:.1f}, "
         f"success {summary['success_rate']:.0%}, length {summary['mean_length']:.1f}"
         + (
