@@ -12,19 +12,24 @@ py=${PYTHON:-.venv/bin/python}
 results=docs/results/table1
 mkdir -p "$out"
 probe() {
-  "$py" -m training.encoder_probe --env iiwa --seeds 4 --frames scripted --episodes 100 \
-    --fits 8 --vary 'camera.view_half_width=1.0|1.25|1.67' \
-    --vary 'scene_sdfs=floor_tiles_wide.sdf|floor_plain.sdf' --csv "$out/probe_sweep.csv"
+  for floor in floor_tiles_wide floor_plain; do
+    "$py" -m training.encoder_probe --env iiwa --seeds 4 --frames scripted --episodes 40 \
+      --fits 6 --vary 'camera.view_half_width=1.0|1.25|1.67' --vary "scene_sdfs=$floor.sdf" \
+      --csv "$out/probe_$floor.csv"
+  done
 }
 closed_loop() {
+  # the committed results use the GN's checkpoint at 640,000 steps (5 x 128,000, a rollout end)
   "$py" -m training.train --env iiwa --model gn --seed 0 --steps 1000000 --workers 1 \
-    --out "$out/runs" || "$py" -m training.train --resume "$out/runs/iiwa-gn-table1-seed0"
+    --set checkpoint_every=128000 --out "$out/runs" \
+    || "$py" -m training.train --resume "$out/runs/iiwa-gn-table1-seed0"
   gn=$out/runs/iiwa-gn-table1-seed0
-  "$py" -m training.evaluate "$gn" --model final --episodes 100 --export "$out/truth.parquet"
-  for pilot in runs/iiwa-cnn-gn-table1-seed0 runs-algorithm1-order/iiwa-cnn-gn-encoder-after-ppo-table1-seed0; do
-    "$py" -m training.evaluate "$gn" --model final --episodes 100 \
-      --target-from "$results/$pilot" --export "$out/$(basename "$pilot").parquet"
-  done
+  "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 --export "$out/gn_truth.parquet"
+  "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 \
+    --target-from "$results/runs/iiwa-cnn-gn-table1-seed0" --export "$out/gn_table1_encoder.parquet"
+  "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 --target-from \
+    "$results/runs-algorithm1-order/iiwa-cnn-gn-encoder-after-ppo-table1-seed0" \
+    --export "$out/gn_algorithm1_encoder.parquet"
 }
 probe > "$out/probe.log" 2>&1 &
 closed_loop > "$out/closed_loop.log" 2>&1 &
