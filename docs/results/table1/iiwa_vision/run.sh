@@ -25,11 +25,12 @@ closed_loop() {
     || "$py" -m training.train --resume "$out/runs/iiwa-gn-table1-seed0"
   gn=$out/runs/iiwa-gn-table1-seed0
   "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 --export "$out/gn_truth.parquet"
-  "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 \
-    --target-from "$results/runs/iiwa-cnn-gn-table1-seed0" --export "$out/gn_table1_encoder.parquet"
-  "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 --target-from \
-    "$results/runs-algorithm1-order/iiwa-cnn-gn-encoder-after-ppo-table1-seed0" \
-    --export "$out/gn_algorithm1_encoder.parquet"
+  for pilot in "table1 runs/iiwa-cnn-gn-table1-seed0" \
+    "algorithm1 runs-algorithm1-order/iiwa-cnn-gn-encoder-after-ppo-table1-seed0"; do
+    set -- $pilot
+    "$py" -m training.evaluate "$gn" --model 640000 --episodes 100 \
+      --target-from "$results/$2" --export "$out/gn_$1_encoder.parquet"
+  done
 }
 probe > "$out/probe.log" 2>&1 &
 closed_loop > "$out/closed_loop.log" 2>&1 &
